@@ -1,0 +1,122 @@
+"""The `atgjax` command line.
+
+    atgjax --help
+    atgjax version
+    atgjax run CONFIG.yaml [--set key=value ...] [--out DIR]
+    atgjax bench NAME [--quick] [--json OUT]
+    atgjax demo [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import atgjax
+
+# Experiment name (the `experiment:` key of a config) -> "module:function(config, out_dir) -> dict".
+EXPERIMENTS = {
+    "socket_placement": "atgjax.studies.socket_placement:run_from_config",
+    "pose_estimation": "atgjax.studies.pose_estimation:run_from_config",
+    "demo": "atgjax.studies.demo:run_from_config",
+}
+
+# Benchmark name -> file under benchmarks/ with `main(quick: bool, json_out: str | None) -> dict`.
+BENCHMARKS = ("alexnet", "features", "likelihood", "plan", "sim", "render", "sweep")
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _resolve(target: str):
+    module_name, func_name = target.split(":")
+    return getattr(importlib.import_module(module_name), func_name)
+
+
+def _cmd_version(args) -> int:
+    import jax
+
+    print(f"atgjax {atgjax.__version__} (jax {jax.__version__}, python {sys.version.split()[0]})")
+    return 0
+
+
+def _cmd_run(args) -> int:
+    from atgjax.utils.config import load_config, parse_overrides, deep_merge
+
+    config = load_config(args.config)
+    experiment = config.get("experiment")
+    if experiment not in EXPERIMENTS:
+        known = ", ".join(sorted(EXPERIMENTS))
+        print(f"atgjax run: {args.config}: key 'experiment' must be one of {known}; got {experiment!r}", file=sys.stderr)
+        return 2
+    config = deep_merge(config, parse_overrides(args.set), strict=True)
+    out_dir = Path(args.out) if args.out else Path("results") / experiment
+    summary = _resolve(EXPERIMENTS[experiment])(config, out_dir)
+    print(f"atgjax run: {experiment} finished; results in {out_dir.resolve()}")
+    if isinstance(summary, dict) and summary.get("headline"):
+        print(summary["headline"])
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    path = REPO_ROOT / "benchmarks" / f"bench_{args.name}.py"
+    if not path.is_file():
+        print(f"atgjax bench: benchmark {args.name!r} is not available ({path} missing)", file=sys.stderr)
+        return 2
+    sys.path.insert(0, str(REPO_ROOT))
+    spec = importlib.util.spec_from_file_location(f"benchmarks.bench_{args.name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    result = module.main(quick=args.quick, json_out=args.json)
+    print(json.dumps(result, indent=2, default=str))
+    return 0
+
+
+def _cmd_demo(args) -> int:
+    summary = _resolve(EXPERIMENTS["demo"])({"experiment": "demo"}, Path(args.out))
+    print(f"atgjax demo: wrote {summary.get('picture')}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="atgjax",
+        description="Aspect Transition Graphs in JAX: run the papers' experiments, benchmarks and demos.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("version", help="print the atgjax, jax and python versions")
+    p.set_defaults(func=_cmd_version)
+
+    p = sub.add_parser("run", help="run an experiment from a YAML config")
+    p.add_argument("config", help="path to a YAML config (its 'experiment' key picks the study)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key (dotted), repeatable")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: results/<experiment>)")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("bench", help="time ours beside a reference implementation")
+    p.add_argument("name", choices=BENCHMARKS)
+    p.add_argument("--quick", action="store_true", help="small sizes, under a minute on a 2-core CPU")
+    p.add_argument("--json", metavar="OUT", help="write the result JSON here")
+    p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("demo", help="weights -> activations -> a saved picture")
+    p.add_argument("--out", default="results/demo", metavar="DIR")
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
