@@ -48,10 +48,11 @@ def test_sharded_map_equals_plain_vmap_single_device():
     inputs = _inputs(7)
     static = {"gain": jnp.float32(0.7)}
     out = sharded_map(_trial, inputs, static, mesh=trial_mesh(jax.devices()[:1]), chunk_size=3)
-    ref = jax.vmap(_trial, in_axes=(0, None))(inputs, static)
+    ref = jax.jit(jax.vmap(_trial, in_axes=(0, None)))(inputs, static)
     assert out["y"].shape == (7, 3)
-    np.testing.assert_array_equal(out["y"], np.asarray(ref["y"]))
-    np.testing.assert_array_equal(out["s"], np.asarray(ref["s"]))
+    # Same math, separately compiled: equal to float32 rounding (bitwise on the CPU; a GPU may fuse differently).
+    np.testing.assert_allclose(out["y"], np.asarray(ref["y"]), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(out["s"], np.asarray(ref["s"]), rtol=1e-6, atol=1e-6)
 
 
 def test_masked_mean_ignores_padding():
