@@ -1,0 +1,115 @@
+"""The socket-placement report: our numbers beside the paper's (000 Fig. 11, Table II), as Markdown.
+
+The paper's numbers are quoted, never used in computing ours.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from atgjax.utils.io import atomic_write_text
+
+# 000 Table II (real Robonaut-2): distilled ATG from examples 1 and 2 vs the single-demonstration ATGs.
+PAPER_TABLE2 = {
+    "distilled": {"successes": 16, "trials": 22, "rate": 16 / 22},
+    "single_1": {"successes": 0, "trials": 11, "rate": 0 / 11},
+    "single_2": {"successes": 4, "trials": 11, "rate": 4 / 11},
+}
+# 000 Fig. 11 (simulation, 125 trials per ATG): qualitative shape only; the paper prints no table.
+PAPER_FIG11_SHAPE = "large error at n = 1, much lower from n = 2, then flat for n = 2..5"
+
+
+def curve_shape(summary: dict[int, dict[str, float]]) -> dict[str, Any]:
+    """Describe a mean-error curve the way the paper's Fig. 11 is described.
+
+    Returns:
+      {"drop_ratio": mean error at n = 1 / mean over n >= 2, "spread_n2plus": (max - min) / mean over
+       n >= 2, "paper_like": drop_ratio >= 2 and spread_n2plus <= 0.5} (None entries where n is missing).
+    """
+    ns = sorted(summary)
+    if 1 not in summary or not [n for n in ns if n >= 2]:
+        return {"drop_ratio": None, "spread_n2plus": None, "paper_like": None}
+    rest = [summary[n]["mean_error_m"] for n in ns if n >= 2]
+    mean_rest = sum(rest) / len(rest)
+    drop = summary[1]["mean_error_m"] / max(mean_rest, 1e-12)
+    spread = (max(rest) - min(rest)) / max(mean_rest, 1e-12)
+    return {"drop_ratio": float(drop), "spread_n2plus": float(spread),
+            "paper_like": bool(drop >= 2.0 and spread <= 0.5)}
+
+
+def _mm(x: float | None) -> str:
+    return "-" if x is None else f"{x * 1000:.1f}"
+
+
+def render_report(summary: dict[str, Any]) -> str:
+    """Markdown text of report.md from a summary dict (as written to summary.json)."""
+    lines = ["# Socket placement: accuracy vs number of demonstrations (000 §IV-C, §IV-D)", ""]
+    lines.append(summary.get("headline", ""))
+    lines.append("")
+    thr = summary.get("success_threshold_m")
+    lines.append(f"Trials per ATG: {summary.get('n_trials')} (the paper's grid: {summary.get('grid_is_paper')}). "
+                 f"Success: socket error ≤ {_mm(thr)} mm ({summary.get('success_threshold_source', '')}).")
+    lines.append("")
+    lines.append("## Fig. 11 analogue: socket position error per number of demonstrations")
+    lines.append("")
+    lines.append("| curve | n demos | mean (mm) | median (mm) | std (mm) | success | tool features on socket head |")
+    lines.append("| --- | --- | --- | --- | --- | --- | --- |")
+    for label, key in (("ATG", "per_n_demos"), ("ATG + optax-refined offsets", "refined_per_n_demos")):
+        for n, s in sorted((summary.get(key) or {}).items(), key=lambda kv: int(kv[0])):
+            head = s.get("tool_features_on_head_fraction")
+            head_s = "-" if head is None else f"{head:.2f}"
+            lines.append(f"| {label} | {n} | {_mm(s['mean_error_m'])} | {_mm(s['median_error_m'])} | "
+                         f"{_mm(s['std_error_m'])} | {s['successes']}/{s['n_trials']} ({s['success_rate']:.3f}) | "
+                         f"{head_s} |")
+    shape = summary.get("fig11_shape") or {}
+    lines.append("")
+    lines.append(f"Paper (Fig. 11): {PAPER_FIG11_SHAPE}. Ours: error(n=1) / mean error(n≥2) = "
+                 f"{shape.get('drop_ratio') if shape.get('drop_ratio') is None else round(shape['drop_ratio'], 2)}, "
+                 f"spread over n≥2 = "
+                 f"{shape.get('spread_n2plus') if shape.get('spread_n2plus') is None else round(shape['spread_n2plus'], 2)}"
+                 f" → {'same shape' if shape.get('paper_like') else 'not the paper shape'}.")
+    lines.append("")
+    t2 = summary.get("table2") or {}
+    lines.append("## Table II analogue: distilled vs single-demonstration ATGs")
+    lines.append("")
+    lines.append("| ATG | ours (simulation, grid trials) | paper (Robonaut-2) |")
+    lines.append("| --- | --- | --- |")
+    for key, label in (("distilled", "distilled from demos 1 + 2"), ("single_1", "from demo 1 only"),
+                       ("single_2", "from demo 2 only")):
+        ours = t2.get(key)
+        paper = PAPER_TABLE2[key]
+        ours_s = "-" if not ours else f"{ours['successes']}/{ours['trials']} = {ours['rate']:.3f}"
+        lines.append(f"| {label} | {ours_s} | {paper['successes']}/{paper['trials']} = {paper['rate']:.3f} |")
+    lines.append("")
+    ref = summary.get("refine") or {}
+    if ref:
+        lines.append("## Beyond the paper: offsets refined by gradient descent on the demonstrations")
+        lines.append("")
+        lines.append(ref.get("note", ""))
+        lines.append("")
+    timings = summary.get("timings_s") or {}
+    if timings:
+        lines.append("## Timings")
+        lines.append("")
+        lines.append("| stage | seconds |")
+        lines.append("| --- | --- |")
+        for k, v in timings.items():
+            lines.append(f"| {k} | {v:.1f} |")
+        lines.append("")
+    simp = summary.get("simplifications") or []
+    if simp:
+        lines.append("## What is simplified")
+        lines.append("")
+        lines.extend(f"- {s}" for s in simp)
+        lines.append("")
+    weights = summary.get("weights") or {}
+    lines.append(f"Weights: {weights.get('source')} (arch {weights.get('arch')}, trained: {weights.get('trained')}, "
+                 f"sha256 {str(weights.get('sha256'))[:16]}…). Git: {summary.get('git_sha')}.")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_report(summary: dict[str, Any], path: str | Path) -> Path:
+    """Write report.md atomically."""
+    return atomic_write_text(path, render_report(summary))

@@ -1,0 +1,122 @@
+"""Configuration of the socket-placement study: `default_config()` and its validation.
+
+Every knob is named with its unit in the key (``_m`` metres, ``_rad`` radians, ``_px`` pixels, ``_s``
+seconds). `configs/socket_placement.yaml` mirrors `default_config()` key for key; a YAML file (and
+`--set key=value` overrides) are merged over the defaults with unknown keys refused.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+from atgjax.studies import grid as _grid
+from atgjax.utils.config import deep_merge
+
+
+def default_config() -> dict[str, Any]:
+    """The full study as the paper sets it (000 §IV-D), with the CPU-budget choices documented inline."""
+    return {
+        "experiment": "socket_placement",
+        "seed": 0,  # master seed: RANSAC keys, structural search noise, trial subsets
+        "scene": {"name": "socket_placement"},
+        "grid": {
+            # The paper's 125-trial grid (000 §IV-D), metres / radians.
+            "r_xy_m": [list(p) for p in _grid.PAPER_R_XY_M],
+            "r_theta_rad": list(_grid.PAPER_R_THETA_RAD),
+            "b_xy_m": [list(p) for p in _grid.PAPER_B_XY_M],
+            "max_trials": None,  # null = every combination; an int = seeded subset (smoke runs only)
+        },
+        "demos": {
+            "pool_size": 5,  # scripted demonstrations in the pool
+            "n_demos": [1, 2, 3, 4, 5],  # ATGs from the first n demonstrations of the pool
+            "seed": 1000,  # demonstration perturbations (a different stream from the test grid)
+            "r_xy_radius_m": 0.025,  # in-hand offset uniform in a disc of this radius
+            "r_theta_range_rad": 0.25,  # in-hand angle uniform in [-range, range]
+            "b_xy_radius_m": 0.04,  # bolt platform offset uniform in a disc of this radius
+            "table2_pair": [0, 1],  # Table II: distilled from these two vs single ATGs from each
+        },
+        "camera": {
+            "name": "head",  # camera of the scene used for every observation
+            "width_px": 99,  # observation size (AlexNet input); 99 keeps the CPU run within budget
+            "height_px": 99,
+        },
+        "vision": {
+            "arch": "caffenet",
+            "weights": None,  # null = the embedded/bundled weights resolved by atgjax.vision.resolve_weights
+            "n_per_layer": [3, 3, 3],  # N5, N4, N3 (000/001: 3, 3, 3 -> 39 features)
+        },
+        "clusters": {
+            "max_clusters": 2,  # tool-in-hand and bolt platform (largest first)
+            "distance_m": 0.01,  # Euclidean clustering neighbour distance
+            "ransac_iters": 64,
+            "ransac_threshold_m": 0.005,
+            "dilate_px": 2,  # mask dilation (001 §III-A: keep the boundary)
+        },
+        "action": {
+            "n_pairs": 1,  # a_VV: top-N (tool feature, target feature) pairs kept (000 §III-C2)
+        },
+        "controller": {
+            "max_iterations": 3,  # a_VV repeated with refreshed observations at most this often
+            "converged_m": 0.002,  # stop when the mean tool-feature-to-goal distance is below this
+            "gain": 1.0,  # fraction of the solved correction applied per iteration
+            "seat_drop_m": 0.03,  # the demonstrated a_RP drop that seats the socket after a_VV
+        },
+        "metric": {
+            # Success: socket axis within the scene's radial clearance of the bolt axis (set from the scene
+            # when null; see socket_placement.success_threshold).
+            "success_threshold_m": None,
+        },
+        "refine": {
+            "enabled": True,  # beyond the paper: refine distilled a_VV offsets with optax on demo data only
+            "steps": 100,
+            "learning_rate": 0.002,
+            "n_demos": [2, 3, 4, 5],  # which distilled ATGs get a refined curve
+        },
+        "run": {
+            "chunk_trials": 25,  # trials per jitted call on the CPU (all 125 at once on a GPU is fine)
+            "progress": True,
+        },
+    }
+
+
+def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
+    """Merge `config` over `default_config()` (unknown keys raise KeyError) and validate it.
+
+    Raises:
+      KeyError: a key that the study does not know.
+      ValueError: a value out of range (named in the message).
+    """
+    cfg = deep_merge(default_config(), dict(config or {}), strict=True)
+    if cfg["experiment"] != "socket_placement":
+        raise ValueError(f"experiment: expected 'socket_placement', got {cfg['experiment']!r}")
+    pool = int(cfg["demos"]["pool_size"])
+    if pool <= 0:
+        raise ValueError(f"demos.pool_size: expected a positive count, got {pool}")
+    ns = [int(n) for n in cfg["demos"]["n_demos"]]
+    if not ns or any(n < 1 or n > pool for n in ns):
+        raise ValueError(f"demos.n_demos: expected counts in 1..pool_size={pool}, got {ns}")
+    cfg["demos"]["n_demos"] = ns
+    pair = [int(i) for i in cfg["demos"]["table2_pair"]]
+    if len(pair) != 2 or pair[0] == pair[1] or any(i < 0 or i >= pool for i in pair):
+        raise ValueError(f"demos.table2_pair: expected two distinct demo indices in 0..{pool - 1}, got {pair}")
+    for key in ("width_px", "height_px"):
+        if int(cfg["camera"][key]) < 67:
+            raise ValueError(f"camera.{key}: expected >= 67 pixels (the smallest AlexNet input), got {cfg['camera'][key]}")
+    if int(cfg["controller"]["max_iterations"]) < 1:
+        raise ValueError(f"controller.max_iterations: expected >= 1, got {cfg['controller']['max_iterations']}")
+    if int(cfg["action"]["n_pairs"]) < 1:
+        raise ValueError(f"action.n_pairs: expected >= 1, got {cfg['action']['n_pairs']}")
+    if int(cfg["run"]["chunk_trials"]) < 1:
+        raise ValueError(f"run.chunk_trials: expected >= 1, got {cfg['run']['chunk_trials']}")
+    return cfg
+
+
+def config_fingerprint(cfg: dict[str, Any]) -> dict[str, Any]:
+    """The part of a resolved config that determines trial results (used to decide whether to resume).
+
+    Progress display and chunking do not change results, so they are left out.
+    """
+    out = copy.deepcopy(cfg)
+    out.pop("run", None)
+    return out
