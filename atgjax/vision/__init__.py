@@ -1,0 +1,58 @@
+"""Vision: the AlexNet port (Flax/JAX), weight loaders, preprocessing, the masked forward pass.
+
+Engineer B's hierarchical-features names are re-exported below the AlexNet block.
+"""
+
+from atgjax.vision.alexnet import (
+    ARCH_SPECS,
+    ARCHS,
+    CONV_LAYERS,
+    arch_spec,
+    conv_activations,
+    conv_layer,
+    fc_features,
+    init_params,
+    lrn,
+    max_pool,
+    pool5,
+    resize_mask,
+)
+from atgjax.vision.features_types import HierarchicalFeatures
+from atgjax.vision.preprocess import preprocess
+from atgjax.vision.weights import (
+    WeightsError,
+    check_params,
+    load_caffenet,
+    load_params,
+    load_torchvision_alexnet,
+    params_sha256,
+    resolve_weights,
+    save_params,
+)
+
+__all__ = [
+    "ARCH_SPECS",
+    "ARCHS",
+    "CONV_LAYERS",
+    "HierarchicalFeatures",
+    "WeightsError",
+    "arch_spec",
+    "check_params",
+    "conv_activations",
+    "conv_layer",
+    "fc_features",
+    "init_params",
+    "load_caffenet",
+    "load_params",
+    "load_torchvision_alexnet",
+    "lrn",
+    "max_pool",
+    "params_sha256",
+    "pool5",
+    "preprocess",
+    "resize_mask",
+    "resolve_weights",
+    "save_params",
+]
+
+# --- hierarchical features (engineer B) ---

@@ -1,0 +1,389 @@
+"""AlexNet weights: real loaders (torchvision, CaffeNet), atgjax's own checked format, and resolution order.
+
+Resolution order (`resolve_weights`): an explicit path (argument or config key `weights`) → the
+`ATGJAX_WEIGHTS` environment variable → the embedded default, a deterministic seeded He initialization that is
+**untrained** (labelled so in the identity dict and in the log). Nothing here ever touches the network, and no
+loader unpickles arbitrary objects (`.npz` with `allow_pickle=False`, `.pth` with `torch.load(weights_only=True)`).
+
+File formats:
+- torchvision `alexnet` state_dict: `.pth`/`.pt` (needs torch), or the same tensors in `.npz`/`.safetensors`
+  with torchvision's key names (`features.0.weight`, ..., `classifier.6.bias`) and layouts (OIHW, (out, in)).
+- CaffeNet: `.npz` with Caffe layer names and layouts: `conv1.weight` (96, 3, 11, 11), `conv1.bias` (96,),
+  ..., `conv2.weight` (256, 48, 5, 5) (in/groups), ..., `fc8.bias` (1000,); see `caffe_convert.py`.
+- atgjax's own (`save_params`): `.npz` or `.safetensors` with keys `conv1/w` (HWIO), `conv1/b`, ... and metadata
+  {format "atgjax-alexnet", version, arch, trained, sha256 of the tensors} that is checked on load.
+
+Every file must hold all five conv layers; the fully-connected layers are all present or all absent (a conv-only
+file is allowed; a partial one is an error). Any unknown key, missing key or wrong shape is an error naming the
+file: never a silent partial load.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import logging
+import os
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from atgjax.utils.io import atomic_savez, atomic_write_bytes, sha256_file
+from atgjax.vision.alexnet import ARCHS, CONV_LAYERS, FC_LAYERS, arch_spec, init_params
+
+log = logging.getLogger("atgjax.vision")
+
+FORMAT_NAME = "atgjax-alexnet"
+FORMAT_VERSION = 1
+ENV_VAR = "ATGJAX_WEIGHTS"
+DEFAULT_SEED = 0
+
+# torchvision module index -> our layer name
+TORCHVISION_KEYS = {
+    "features.0": "conv1", "features.3": "conv2", "features.6": "conv3", "features.8": "conv4",
+    "features.10": "conv5", "classifier.1": "fc6", "classifier.4": "fc7", "classifier.6": "fc8",
+}
+_META_KEY = "__meta__"
+
+
+class WeightsError(ValueError):
+    """A weights file cannot be used (unreadable, wrong keys or shapes, checksum mismatch)."""
+
+
+def params_sha256(params: Mapping) -> str:
+    """Hex SHA-256 of the parameter tensors (layer/name, dtype, shape and bytes, in sorted order).
+
+    The same weights give the same digest whatever file format they came from.
+    """
+    h = hashlib.sha256()
+    for layer in sorted(params):
+        for name in sorted(params[layer]):
+            arr = np.ascontiguousarray(np.asarray(params[layer][name]))
+            h.update(f"{layer}/{name}|{arr.dtype.str}|{arr.shape}|".encode())
+            h.update(arr.tobytes())
+    return h.hexdigest()
+
+
+def _expected_shapes(arch: str) -> dict[str, dict[str, tuple[int, ...]]]:
+    spec = arch_spec(arch)
+    shapes = {**spec.conv_shapes(), **spec.fc_shapes()}
+    return {layer: {"w": w, "b": b} for layer, (w, b) in shapes.items()}
+
+
+def check_params(params: Mapping, arch: str, where: str = "params") -> None:
+    """Check that `params` holds conv1..conv5 (and all or none of fc6..fc8) with `arch`'s shapes.
+
+    Raises:
+      WeightsError (a ValueError): naming `where`, the layer and what is wrong.
+    """
+    expected = _expected_shapes(arch)
+    unknown = sorted(set(params) - set(expected))
+    if unknown:
+        raise WeightsError(f"{where}: unknown layers {unknown} for arch {arch!r}")
+    missing = [layer for layer in CONV_LAYERS if layer not in params]
+    if missing:
+        raise WeightsError(f"{where}: missing conv layers {missing} for arch {arch!r}")
+    fc_present = [layer for layer in FC_LAYERS if layer in params]
+    if fc_present and len(fc_present) != len(FC_LAYERS):
+        raise WeightsError(f"{where}: partial fully-connected layers {fc_present}; expected all of {FC_LAYERS} or none")
+    for layer in params:
+        if set(params[layer]) != {"w", "b"}:
+            raise WeightsError(f"{where}: layer {layer!r} must have exactly 'w' and 'b', got {sorted(params[layer])}")
+        for name in ("w", "b"):
+            shape = tuple(np.shape(params[layer][name]))
+            if shape != expected[layer][name]:
+                raise WeightsError(f"{where}: {layer}/{name} has shape {shape}, expected {expected[layer][name]} "
+                                   f"for arch {arch!r}")
+
+
+def _to_float32(where: str, key: str, arr) -> np.ndarray:
+    arr = np.asarray(arr)
+    if arr.dtype.kind != "f":
+        raise WeightsError(f"{where}: tensor {key!r} has dtype {arr.dtype}, expected floating point")
+    arr = arr.astype(np.float32)
+    if not np.all(np.isfinite(arr)):
+        raise WeightsError(f"{where}: tensor {key!r} has NaN or inf values")
+    return arr
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: np.array(f[k]) for k in f.files}
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as e:
+        raise WeightsError(f"{path}: cannot read as .npz (truncated or corrupt?): {type(e).__name__}: {e}") from None
+    except Exception as e:  # zlib.error and friends from a damaged member
+        raise WeightsError(f"{path}: cannot read as .npz: {type(e).__name__}: {e}") from None
+
+
+def _read_safetensors(path: Path) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    from safetensors import safe_open
+
+    try:
+        with safe_open(str(path), framework="np") as f:
+            meta = f.metadata() or {}
+            return {k: f.get_tensor(k) for k in f.keys()}, meta
+    except Exception as e:  # SafetensorError, OSError, ...
+        raise WeightsError(f"{path}: cannot read as .safetensors (truncated or corrupt?): {type(e).__name__}: {e}") \
+            from None
+
+
+def _read_pth(path: Path) -> dict[str, np.ndarray]:
+    try:
+        import torch
+    except ImportError:
+        raise WeightsError(f"{path}: reading a .pth needs PyTorch; convert it to .safetensors or .npz with "
+                           "torchvision's key names instead") from None
+    try:
+        obj = torch.load(str(path), map_location="cpu", weights_only=True)
+    except Exception as e:  # UnpicklingError for non-tensor objects, RuntimeError/EOFError for damaged files
+        raise WeightsError(f"{path}: cannot read as a PyTorch state_dict (weights_only=True): "
+                           f"{type(e).__name__}: {e}") from None
+    if not isinstance(obj, Mapping):
+        raise WeightsError(f"{path}: expected a state_dict (a mapping of names to tensors), got {type(obj).__name__}")
+    out = {}
+    for key, value in obj.items():
+        if not isinstance(key, str) or not isinstance(value, torch.Tensor):
+            raise WeightsError(f"{path}: not a state_dict: entry {key!r} is a {type(value).__name__}, not a tensor")
+        out[key] = value.detach().to(torch.float32).cpu().numpy() if value.is_floating_point() else value.numpy()
+    return out
+
+
+def _read_tensors(path) -> tuple[Path, dict[str, np.ndarray], dict | None]:
+    """Read a file into {key: array} plus atgjax metadata (None for foreign files)."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"weights: no such file {str(path)!r}")
+    suffix = path.suffix.lower()
+    if suffix in (".pth", ".pt"):
+        return path, _read_pth(path), None
+    if suffix == ".safetensors":
+        tensors, meta = _read_safetensors(path)
+        return path, tensors, (meta if meta.get("format") == FORMAT_NAME else None)
+    if suffix == ".npz":
+        tensors = _read_npz(path)
+        meta = None
+        if _META_KEY in tensors:
+            raw = tensors.pop(_META_KEY)
+            try:
+                meta = json.loads(raw.astype(np.uint8).tobytes().decode("utf-8"))
+            except (ValueError, UnicodeDecodeError) as e:
+                raise WeightsError(f"{path}: unreadable {_META_KEY} entry: {e}") from None
+        return path, tensors, meta
+    raise WeightsError(f"{path}: unknown weights file type {suffix!r}; expected .npz, .safetensors, .pth or .pt")
+
+
+def _from_foreign(path: Path, tensors: dict[str, np.ndarray], names: Mapping[str, str], arch: str) -> dict:
+    """Map foreign keys `<prefix>.weight/.bias` (OIHW / (out, in)) to our layout, checking every key."""
+    expected_keys = {f"{prefix}.{kind}" for prefix in names for kind in ("weight", "bias")}
+    unknown = sorted(set(tensors) - expected_keys)
+    if unknown:
+        raise WeightsError(f"{path}: unexpected keys {unknown[:8]}{' ...' if len(unknown) > 8 else ''} for a "
+                           f"{arch} file; expected {sorted(expected_keys)[:4]} ...")
+    params = {}
+    for prefix, layer in names.items():
+        have = [f"{prefix}.{kind}" in tensors for kind in ("weight", "bias")]
+        if not any(have):
+            continue
+        if not all(have):
+            raise WeightsError(f"{path}: {prefix} has only one of '.weight' / '.bias'")
+        w = _to_float32(str(path), f"{prefix}.weight", tensors[f"{prefix}.weight"])
+        b = _to_float32(str(path), f"{prefix}.bias", tensors[f"{prefix}.bias"])
+        if layer in CONV_LAYERS:
+            if w.ndim != 4:
+                raise WeightsError(f"{path}: {prefix}.weight has shape {w.shape}, expected 4-D (out, in, kh, kw)")
+            w = w.transpose(2, 3, 1, 0)  # OIHW -> HWIO
+        else:
+            if w.ndim != 2:
+                raise WeightsError(f"{path}: {prefix}.weight has shape {w.shape}, expected 2-D (out, in)")
+            w = w.T  # (out, in) -> (in, out)
+        params[layer] = {"w": np.ascontiguousarray(w), "b": b}
+    try:
+        check_params(params, arch, where=str(path))
+    except WeightsError as e:  # restate shapes in the file's own layout
+        raise WeightsError(f"{e} (our HWIO / (in, out) layout; the file stores OIHW / (out, in))") from None
+    return params
+
+
+def _as_jax(params: Mapping) -> dict:
+    return {layer: {k: jnp.asarray(v) for k, v in d.items()} for layer, d in params.items()}
+
+
+def load_torchvision_alexnet(path) -> dict:
+    """Load a torchvision `alexnet` state_dict (`.pth`/`.pt` via torch, or `.npz`/`.safetensors` without torch).
+
+    Returns:
+      The parameter dict (float32, HWIO convs, (in, out) fc) for arch "torchvision".
+
+    Raises:
+      FileNotFoundError: no such file.
+      WeightsError (ValueError): unreadable/truncated file, a pickle that is not a state_dict, unknown or
+        missing keys, wrong shapes.
+    """
+    path, tensors, meta = _read_tensors(path)
+    if meta is not None:
+        raise WeightsError(f"{path}: is an atgjax-format file; use load_params / resolve_weights")
+    return _as_jax(_from_foreign(path, tensors, TORCHVISION_KEYS, "torchvision"))
+
+
+def load_caffenet(path) -> dict:
+    """Load CaffeNet weights from `.npz` (or `.safetensors`) with Caffe layer names and layouts.
+
+    Keys `conv1.weight` (96, 3, 11, 11), `conv1.bias`, ..., `conv5.weight` (256, 192, 3, 3), and optionally
+    `fc6.weight` (4096, 9216) ... `fc8.bias`. conv1 filters act on BGR input (Caffe's channel order).
+
+    Raises:
+      FileNotFoundError, WeightsError (ValueError): as `load_torchvision_alexnet`.
+    """
+    path, tensors, meta = _read_tensors(path)
+    if meta is not None:
+        raise WeightsError(f"{path}: is an atgjax-format file; use load_params / resolve_weights")
+    names = {layer: layer for layer in CONV_LAYERS + FC_LAYERS}
+    return _as_jax(_from_foreign(path, tensors, names, "caffenet"))
+
+
+def save_params(path, params: Mapping, arch: str, *, trained: bool, note: str = "") -> Path:
+    """Save parameters in atgjax's own format (`.npz` or `.safetensors`), atomically, with a checked SHA-256.
+
+    Args:
+      path: destination ending in .npz or .safetensors.
+      params: parameter dict for `arch` (checked).
+      arch: "caffenet" or "torchvision".
+      trained: whether these weights were trained (recorded and reported on load).
+      note: free text (e.g. where the weights came from).
+
+    Returns:
+      The path written.
+    """
+    check_params(params, arch, where="params")
+    path = Path(path)
+    arrays = {f"{layer}/{k}": np.asarray(v, np.float32) for layer, d in params.items() for k, v in d.items()}
+    meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "arch": arch, "trained": bool(trained),
+            "sha256": params_sha256({layer: {k: np.asarray(v, np.float32) for k, v in d.items()}
+                                     for layer, d in params.items()}), "note": note}
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        arrays[_META_KEY] = np.frombuffer(json.dumps(meta).encode("utf-8"), np.uint8)
+        return atomic_savez(path, arrays)
+    if suffix == ".safetensors":
+        from safetensors.numpy import save
+
+        return atomic_write_bytes(path, save(arrays, metadata={k: str(v) if not isinstance(v, bool) else
+                                                                  ("true" if v else "false") for k, v in meta.items()}))
+    raise ValueError(f"path: expected a .npz or .safetensors file name, got {str(path)!r}")
+
+
+def load_params(path) -> tuple[dict, dict]:
+    """Load atgjax-format weights, checking format, version, keys, shapes and the SHA-256 of the tensors.
+
+    Returns:
+      (params, meta) with meta {"format", "version", "arch", "trained", "sha256", "note"}.
+
+    Raises:
+      FileNotFoundError, WeightsError (ValueError).
+    """
+    path, tensors, meta = _read_tensors(path)
+    if meta is None:
+        raise WeightsError(f"{path}: not an atgjax-format weights file (no {FORMAT_NAME!r} metadata)")
+    if isinstance(meta.get("trained"), str):
+        meta["trained"] = meta["trained"] == "true"
+    try:
+        version = int(meta.get("version", -1))
+    except (TypeError, ValueError):
+        version = -1
+    if not 1 <= version <= FORMAT_VERSION:
+        raise WeightsError(f"{path}: unsupported format version {meta.get('version')!r} (this atgjax reads "
+                           f"1..{FORMAT_VERSION})")
+    meta["version"] = version
+    arch = meta.get("arch")
+    if arch not in ARCHS:
+        raise WeightsError(f"{path}: metadata arch {arch!r} is not one of {ARCHS}")
+    params: dict = {}
+    for key, arr in tensors.items():
+        layer, sep, name = key.partition("/")
+        if not sep:
+            raise WeightsError(f"{path}: unexpected key {key!r}; expected '<layer>/w' or '<layer>/b'")
+        params.setdefault(layer, {})[name] = _to_float32(str(path), key, arr)
+    check_params(params, arch, where=str(path))
+    digest = params_sha256(params)
+    if digest != meta.get("sha256"):
+        raise WeightsError(f"{path}: checksum mismatch: tensors hash to {digest}, metadata says "
+                           f"{meta.get('sha256')!r} (file modified or corrupt)")
+    return _as_jax(params), meta
+
+
+@functools.lru_cache(maxsize=4)
+def _default_params(arch: str, include_fc: bool) -> tuple[dict, str]:
+    params = init_params(jax.random.PRNGKey(DEFAULT_SEED), arch, include_fc=include_fc)
+    return params, params_sha256(params)
+
+
+def _load_any(path: Path, arch: str) -> tuple[dict, dict]:
+    """Load any supported file; returns (params, identity)."""
+    path = Path(path)
+    if path.suffix.lower() in (".pth", ".pt"):
+        file_arch, meta = "torchvision", None
+    else:
+        _, tensors, meta = _read_tensors(path)
+        if meta is not None:
+            file_arch = meta.get("arch")
+        elif any(k.startswith("features.") for k in tensors):
+            file_arch = "torchvision"
+        elif any(k.startswith("conv1.") for k in tensors):
+            file_arch = "caffenet"
+        else:
+            raise WeightsError(f"{path}: neither atgjax, torchvision (features.0.weight ...) nor CaffeNet "
+                               f"(conv1.weight ...) weights; keys start {sorted(tensors)[:4]}")
+    if file_arch != arch:
+        raise WeightsError(f"{path}: holds {file_arch!r} weights but arch {arch!r} was requested")
+    if meta is not None:
+        params, meta = load_params(path)
+        trained, kind = bool(meta["trained"]), FORMAT_NAME
+    elif arch == "torchvision":
+        params, trained, kind = load_torchvision_alexnet(path), True, "torchvision-state-dict"
+    else:
+        params, trained, kind = load_caffenet(path), True, "caffenet-npz"
+    identity = {"arch": arch, "source": str(path), "sha256": params_sha256(params), "trained": trained,
+                "format": kind, "file_sha256": sha256_file(path)}
+    return params, identity
+
+
+def resolve_weights(path=None, arch: str = "caffenet", *, include_fc: bool = True) -> tuple[dict, dict]:
+    """Find the weights to use: `path` → `$ATGJAX_WEIGHTS` → the embedded seeded default (untrained).
+
+    Args:
+      path: explicit weights file (a config's `weights` key), or None.
+      arch: "caffenet" or "torchvision"; a file holding the other architecture is an error.
+      include_fc: keep fc6..fc8 (when the source has them); False drops them (conv features only, less memory).
+
+    Returns:
+      (params, identity) with identity {"arch", "source", "sha256" (of the tensors), "trained": bool, ...};
+      external torchvision/CaffeNet files are reported as trained, atgjax files as recorded in their metadata.
+
+    Raises:
+      FileNotFoundError: the path (or `$ATGJAX_WEIGHTS`) names no file.
+      WeightsError (ValueError): the file is unusable (see the loaders).
+    """
+    arch_spec(arch)
+    chosen, origin = (path, "argument") if path else (os.environ.get(ENV_VAR) or None, ENV_VAR)
+    if chosen:
+        if not Path(chosen).is_file():
+            raise FileNotFoundError(f"weights ({origin}): no such file {str(chosen)!r}")
+        params, identity = _load_any(Path(chosen), arch)
+        identity["origin"] = origin
+        if not include_fc:
+            params = {k: v for k, v in params.items() if k in CONV_LAYERS}
+        log.info("atgjax weights: %s %s from %s (sha256 %s)", arch, "trained" if identity["trained"] else
+                 "UNTRAINED", chosen, identity["sha256"][:12])
+        return params, identity
+    params, digest = _default_params(arch, include_fc)
+    identity = {"arch": arch, "source": f"embedded default: seeded He init, seed {DEFAULT_SEED} (UNTRAINED)",
+                "sha256": digest, "trained": False, "format": "seeded-init", "origin": "default"}
+    log.warning("atgjax weights: no path and no $%s: using the embedded %s default, seeded and UNTRAINED", ENV_VAR,
+                arch)
+    return params, identity
