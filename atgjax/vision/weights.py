@@ -25,6 +25,7 @@ import hashlib
 import json
 import logging
 import os
+import warnings
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -140,7 +141,9 @@ def _read_pth(path: Path) -> dict[str, np.ndarray]:
         raise WeightsError(f"{path}: reading a .pth needs PyTorch; convert it to .safetensors or .npz with "
                            "torchvision's key names instead") from None
     try:
-        obj = torch.load(str(path), map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch warns about pickle protocols it then reads fine
+            warnings.simplefilter("ignore", UserWarning)
+            obj = torch.load(str(path), map_location="cpu", weights_only=True)
     except Exception as e:  # UnpicklingError for non-tensor objects, RuntimeError/EOFError for damaged files
         raise WeightsError(f"{path}: cannot read as a PyTorch state_dict (weights_only=True): "
                            f"{type(e).__name__}: {e}") from None
