@@ -266,3 +266,18 @@ def test_input_errors():
         vision.init_params(jax.random.PRNGKey(0), "vgg")
     with pytest.raises(KeyError, match="fc6"):
         vision.fc_features(params, jnp.zeros((1, 67, 67, 3)), "torchvision")
+
+
+def test_demo_smoke(tmp_path, monkeypatch):
+    from atgjax.studies import demo
+
+    monkeypatch.delenv("ATGJAX_WEIGHTS", raising=False)
+    config = {"experiment": "demo", "arch": "torchvision", "image_size_px": 67, "mask_box_px": [10, 40, 10, 40],
+              "n_channels_shown": 2, "dpi": 40}
+    summary = demo.run_from_config(config, tmp_path)
+    assert (tmp_path / "activations.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert summary["picture"] == str(tmp_path / "activations.png")
+    assert summary["weights"]["trained"] is False and "UNTRAINED" in summary["headline"]
+    assert summary["layers"]["conv5"] == [1, 3, 3, 256]
+    with pytest.raises(KeyError, match="image_size"):
+        demo.run_from_config({"image_size": 67}, tmp_path)  # typo'd keys fail loudly

@@ -256,3 +256,55 @@ def test_identity_of_loaded_torchvision_file(fixture, tmp_path):
     assert identity["trained"] is True and identity["format"] == "torchvision-state-dict"
     assert identity["sha256"] == vision.params_sha256(params)
     assert jnp.asarray(params["conv1"]["w"]).shape == (11, 11, 3, 64)
+
+
+# ------------------------------------------------------------------------------------------- .caffemodel import
+
+
+def _varint(n):
+    out = bytearray()
+    while True:
+        byte, n = n & 0x7F, n >> 7
+        out.append(byte | (0x80 if n else 0))
+        if not n:
+            return bytes(out)
+
+
+def _field(number, wire, payload):
+    if wire == 0:
+        return _varint(number << 3) + _varint(payload)
+    return _varint(number << 3 | 2) + _varint(len(payload)) + payload
+
+
+def _blob_proto(arr, legacy):
+    """BlobProto: packed floats (field 5) and a BlobShape (7) or the legacy num/channels/height/width (1-4)."""
+    data = _field(5, 2, np.ascontiguousarray(arr, "<f4").tobytes())
+    if legacy:
+        dims = (1,) * (4 - arr.ndim) + arr.shape
+        return b"".join(_field(i + 1, 0, d) for i, d in enumerate(dims)) + data
+    return _field(7, 2, _field(1, 2, b"".join(_varint(d) for d in arr.shape))) + data
+
+
+@pytest.mark.parametrize("v1", [False, True])
+def test_caffemodel_converter(tmp_path, good_caffe, v1):
+    from atgjax.vision import caffe_convert
+
+    # Hand-encoded NetParameter (the protobuf wire format); V1 files use fields 2 / 4 / 6, current ones 100 / 1 / 7.
+    layer_field, name_field, blob_field = (2, 4, 6) if v1 else (100, 1, 7)
+    net = _field(1, 2, b"CaffeNet")
+    net += _field(layer_field, 2, _field(name_field, 2, b"data"))  # a layer without blobs is skipped
+    for name in vision.CONV_LAYERS:
+        body = _field(name_field, 2, name.encode())
+        body += _field(blob_field, 2, _blob_proto(good_caffe[f"{name}.weight"], legacy=v1))
+        body += _field(blob_field, 2, _blob_proto(good_caffe[f"{name}.bias"], legacy=v1))
+        net += _field(layer_field, 2, body)
+        net += _field(layer_field, 2, _field(name_field, 2, f"relu_{name}".encode()))
+    (tmp_path / "net.caffemodel").write_bytes(net)
+    out = caffe_convert.convert_caffemodel(tmp_path / "net.caffemodel", tmp_path / "net.npz")
+    params = vision.load_caffenet(out)
+    for name in vision.CONV_LAYERS:
+        np.testing.assert_array_equal(np.asarray(params[name]["w"]), good_caffe[f"{name}.weight"].transpose(2, 3, 1, 0))
+        np.testing.assert_array_equal(np.asarray(params[name]["b"]), good_caffe[f"{name}.bias"])
+    (tmp_path / "cut.caffemodel").write_bytes(net[: len(net) // 2])
+    with pytest.raises(ValueError, match="cut.caffemodel: not a readable .caffemodel"):
+        caffe_convert.convert_caffemodel(tmp_path / "cut.caffemodel", tmp_path / "cut.npz")
