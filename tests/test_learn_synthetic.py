@@ -82,8 +82,14 @@ def _obs(clusters, palm, holding, n_clusters=2):
                             holding=hold, force=np.array([0.0, 0.0, -1.0]))
 
 
-def socket_demo(r_xy=(0.0, 0.0), r_theta=0.0, b_xy=(0.0, 0.0), seed=0, noise=0.0005, holding=True):
-    """A two-keyframe a_VV demonstration: ratchet held above the table, then socket on the bolt."""
+DISTRACTOR = np.array([[0.8, 0.3, 0.02], [0.82, 0.3, 0.02], [0.8, 0.32, 0.04]])
+DISTRACTOR_IDS = np.array([[50, -1, -1], [51, -1, -1], [50, 0, -1]], np.int32)
+
+
+def socket_demo(r_xy=(0.0, 0.0), r_theta=0.0, b_xy=(0.0, 0.0), seed=0, noise=0.0005, holding=True,
+                distractor=False):
+    """A two-keyframe a_VV demonstration: ratchet held above the table, then socket on the bolt
+    (plus, with `distractor`, a third object far away that no step uses)."""
     rng = np.random.default_rng(seed)
     r_xy, b_xy = np.asarray(r_xy, float), np.asarray(b_xy, float)
     bolt = BOLT_NOMINAL + np.concatenate([b_xy, [0.0]])
@@ -92,12 +98,14 @@ def socket_demo(r_xy=(0.0, 0.0), r_theta=0.0, b_xy=(0.0, 0.0), seed=0, noise=0.0
     # Demonstrator (ground truth): place the socket centre at bolt top + clearance.
     goal_socket = bolt + BOLT_TOP + [0, 0, CLEARANCE]
     palm1 = palm0 + goal_socket - socket_world(palm0, r_xy, r_theta)
+    extra = [_cluster(DISTRACTOR, DISTRACTOR_IDS, rng, noise)] if distractor else []
+    nc = 3 if distractor else 2
     before = _obs([_cluster(ratchet_world(palm0, r_xy, r_theta), RATCHET_IDS, rng, noise),
-                   _cluster(platform, PLATFORM_IDS, rng, noise)], palm0, holding)
+                   _cluster(platform, PLATFORM_IDS, rng, noise)] + extra, palm0, holding, n_clusters=nc)
     # After: ratchet and bolt in contact form one cluster: the 8 nearest features of each part.
     merged_pts = np.concatenate([ratchet_world(palm1, r_xy, r_theta)[:6], platform[:6]])
     merged_ids = np.concatenate([RATCHET_IDS[:6], PLATFORM_IDS[:6]])
-    after = _obs([_cluster(merged_pts, merged_ids, rng, noise)], palm1, holding)
+    after = _obs([_cluster(merged_pts, merged_ids, rng, noise)] + extra, palm1, holding, n_clusters=nc)
     meta = {"r_xy": r_xy.tolist(), "r_theta": float(r_theta), "b_xy": b_xy.tolist(), "seed": seed}
     return Demonstration("socket_on_bolt", FRAMES, stack_observations([before, after]),
                          (Step("VV", hand="right_palm", label="socket on bolt"),), meta=meta)

@@ -3,6 +3,7 @@ ATGs built from one demonstration, and actions distilled from several.
 
 Main entry points:
 - `Demonstration`, `Observation`, `Step`, `make_observation`, `save_demonstration`, `load_demonstration`
+- `build_atg(demos)` -> `BuildResult` (ATG from one demonstration, or distilled from several)
 - `learn_visual_visual(demos, n_pairs)` -> (`VisualVisual`, `VVSelection`); `learn_robot_visual`,
   `learn_robot_proprio`, `learn_step`
 - pure selection functions in `atgjax.learn.select` (consistency score, lowest-variance pairs, tool stability)
@@ -31,6 +32,20 @@ from atgjax.learn.distill import (
 )
 from atgjax.learn.identify import StepNodes, fingertip_frames, identify_step
 from atgjax.learn.select import consistency_scores
+
+_LAZY = {"build_atg": "atgjax.learn.build", "BuildResult": "atgjax.learn.build",
+         "distilled_aspect": "atgjax.learn.build", "cluster_aspect": "atgjax.learn.build",
+         "selection_report": "atgjax.learn.report", "draw_selection": "atgjax.learn.report",
+         "Recorder": "atgjax.learn.recorder"}
+
+
+def __getattr__(name):
+    # ATG building needs atgjax.graph / atgjax.aspects; load it on first use so the data model stays light.
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'atgjax.learn' has no attribute {name!r}")
 
 __all__ = [
     "Demonstration",
