@@ -1,0 +1,280 @@
+"""Planning on an ATG (ICRA'17 §III-D): Bayes filter → MAP aspect per cluster → first edge of the shortest
+path to the goal aspect → that action's goals.
+
+Shortest paths on the device are a reverse Bellman-Ford: distances to the goal relaxed over all padded edges
+(`segment_min` by source), `unroll` sweeps per `while_loop` iteration until nothing changes (at most N − 1
+sweeps; in practice the hop diameter of the graph). Equivalence links between ATGs are extra links in both
+directions with a small cost `equiv_cost`; the next action walks through them to the first action edge.
+A visual-visual edge is usable only while both its tool and target aspects are MAP nodes of some cluster.
+
+`plan_step` is jitted once per set of capacities: goal, belief, observations, bank contents, graph contents
+and parameters are all array arguments, so changing them does not recompile.
+`shortest_path` is the plain-Python (Dijkstra) host helper over an `ATG`.
+"""
+
+from __future__ import annotations
+
+import heapq
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from atgjax.actions.potentials import Goals, action_goals
+from atgjax.actions.types import KIND_VV, ActionArrays
+from atgjax.graph.device import DeviceATG
+from atgjax.graph.filter import FilterParams, filter_step
+
+MAX_EQUIV_HOPS = 8  # equivalence links followed before the first action edge
+
+
+@struct.dataclass
+class PlannerParams:
+    """Planner constants (arrays: no recompiles). filter: FilterParams; equiv_cost: () cost of one
+    equivalence link (small, so real action counts dominate but equivalences never form free cycles)."""
+
+    filter: FilterParams
+    equiv_cost: jnp.ndarray
+
+    @classmethod
+    def default(cls, action_sigma=0.02, stay_weight=0.0, equiv_cost=1e-3) -> "PlannerParams":
+        return cls(FilterParams.default(action_sigma, stay_weight), jnp.asarray(equiv_cost, jnp.float32))
+
+
+@struct.dataclass
+class Observation:
+    """What one time step observes (C clusters, S bank slots, M features, F robot frames).
+
+    Attributes:
+      loglik: (C, S) float32 log p(z_c | bank slot s) (e.g. `atgjax.aspects.log_likelihood`).
+      cluster_valid: (C,) bool cluster observed.
+      feature_ids: (M, 3) int32, feature_xyz: (M, 3) metres, feature_valid: (M,) bool: the observed features
+        of all clusters, in the frame of the robot frames below (used for the action's goals).
+      frame_pos: (F, 3) robot frame positions, metres; frame_quat: (F, 4) (w, x, y, z).
+    """
+
+    loglik: jnp.ndarray
+    cluster_valid: jnp.ndarray
+    feature_ids: jnp.ndarray
+    feature_xyz: jnp.ndarray
+    feature_valid: jnp.ndarray
+    frame_pos: jnp.ndarray
+    frame_quat: jnp.ndarray
+
+
+@struct.dataclass
+class PlanResult:
+    """Output of `plan_step`.
+
+    Attributes:
+      belief: (C, N) posterior per cluster.  map_nodes: (C,) int32 MAP node (−1: cluster not observed).
+      edge_id: () int32 the next action edge (−1: at the goal or no path).
+      cluster: () int32 the cluster whose MAP node is nearest the goal (−1 if none reaches it).
+      cost: () float32 path cost from that MAP node to the goal (inf: no path).
+      at_goal: () bool a MAP node is the goal (or equivalent to it at zero action cost).
+      goals: `Goals` of the next action (all invalid when edge_id = −1).
+      dist: (N,) float32 cost-to-goal of every node under the current usable-edge mask.
+    """
+
+    belief: jnp.ndarray
+    map_nodes: jnp.ndarray
+    edge_id: jnp.ndarray
+    cluster: jnp.ndarray
+    cost: jnp.ndarray
+    at_goal: jnp.ndarray
+    goals: Goals
+    dist: jnp.ndarray
+
+
+def _links(datg: DeviceATG, edge_usable, equiv_cost):
+    """All planning links: action edges (ids 0..E−1), then equivalences a→b, then b→a."""
+    src = jnp.concatenate([datg.edge_src, datg.equiv_a, datg.equiv_b])
+    dst = jnp.concatenate([datg.edge_dst, datg.equiv_b, datg.equiv_a])
+    eq_cost = jnp.where(datg.equiv_valid, equiv_cost, jnp.inf)
+    cost = jnp.concatenate([jnp.where(edge_usable, datg.edge_cost, jnp.inf), eq_cost, eq_cost])
+    return src, dst, cost
+
+
+def distances_to_goal(datg: DeviceATG, goal, edge_usable=None, equiv_cost=1e-3, unroll: int = 4):
+    """(N,) shortest-path cost from every node to `goal` (inf where unreachable), reverse Bellman-Ford.
+
+    Args:
+      datg: the graph; goal: () int32 goal node; edge_usable: (E,) bool (default: valid edges);
+      equiv_cost: () cost of an equivalence link; unroll: sweeps per while-loop iteration (static).
+    """
+    n = datg.node_capacity
+    usable = datg.edge_valid if edge_usable is None else edge_usable & datg.edge_valid
+    src, dst, cost = _links(datg, usable, jnp.asarray(equiv_cost, jnp.float32))
+    goal = jnp.asarray(goal, jnp.int32)
+    dist0 = jnp.where((jnp.arange(n) == goal) & datg.node_valid, 0.0, jnp.inf).astype(jnp.float32)
+
+    def sweep(dist):
+        best = jax.ops.segment_min(cost + dist[dst], src, num_segments=n)
+        return jnp.minimum(dist, best)
+
+    def body(state):
+        dist, _, it = state
+        new = dist
+        for _ in range(unroll):
+            new = sweep(new)
+        return new, jnp.any(new < dist), it + unroll
+
+    def cond(state):
+        return state[1] & (state[2] < n + unroll)
+
+    dist, _, _ = jax.lax.while_loop(cond, body, (dist0, jnp.asarray(True), jnp.asarray(0, jnp.int32)))
+    return dist
+
+
+def usable_edges(datg: DeviceATG, observed) -> jnp.ndarray:
+    """(E,) bool: valid edges, a_VV edges only where both their tool and target source nodes are observed.
+
+    Args: observed: (N,) bool nodes that are currently the MAP aspect of some cluster.
+    """
+    pair = jnp.clip(datg.edge_pair, 0, datg.edge_capacity - 1)
+    partner_src = datg.edge_src[pair]
+    vv_ok = observed[datg.edge_src] & observed[partner_src] & (datg.edge_pair >= 0)
+    return datg.edge_valid & ((datg.edge_kind != KIND_VV) | vv_ok)
+
+
+def next_edge(datg: DeviceATG, dist, start, edge_usable, equiv_cost):
+    """First action edge on a shortest path from `start` to the goal (walking through equivalence links).
+
+    Returns () int32 edge id, −1 when `start` is the goal (dist 0 through equivalences only) or unreachable.
+    """
+    src, dst, cost = _links(datg, edge_usable & datg.edge_valid, jnp.asarray(equiv_cost, jnp.float32))
+    score = cost + dist[dst]
+    n_edges = datg.edge_capacity
+
+    def hop(_, state):
+        node, edge, done = state
+        cand = jnp.where(src == node, score, jnp.inf)
+        best = jnp.argmin(cand).astype(jnp.int32)
+        reachable = jnp.isfinite(cand[best]) & jnp.isfinite(dist[node]) & (dist[node] > 0)
+        is_action = best < n_edges
+        take = ~done & reachable
+        edge = jnp.where(take & is_action, best, edge)
+        node = jnp.where(take & ~is_action, dst[best], node)
+        return node, edge, done | ~reachable | is_action
+
+    start = jnp.asarray(start, jnp.int32)
+    _, edge, _ = jax.lax.fori_loop(0, MAX_EQUIV_HOPS, hop, (start, jnp.asarray(-1, jnp.int32), start < 0))
+    return edge
+
+
+def _plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArrays, has_action, goal,
+               params: PlannerParams) -> PlanResult:
+    belief, maps = filter_step(belief, datg, obs.loglik, obs.cluster_valid, last_action, has_action, params.filter)
+    n = datg.node_capacity
+    observed = jnp.zeros((n,), bool).at[jnp.clip(maps, 0, n - 1)].max(maps >= 0)
+    usable = usable_edges(datg, observed)
+    dist = distances_to_goal(datg, goal, usable, params.equiv_cost)
+    d_map = jnp.where(maps >= 0, dist[jnp.clip(maps, 0, n - 1)], jnp.inf)
+    cluster = jnp.argmin(d_map).astype(jnp.int32)
+    cost = d_map[cluster]
+    reachable = jnp.isfinite(cost)
+    start = jnp.where(reachable, maps[cluster], -1)
+    edge = next_edge(datg, dist, start, usable, params.equiv_cost)
+    at_goal = reachable & (edge < 0)
+    act = jax.tree.map(lambda x: x[jnp.maximum(edge, 0)], datg.edge_action)
+    goals = action_goals(act, obs.feature_ids, obs.feature_xyz, obs.feature_valid, obs.frame_pos, obs.frame_quat)
+    goals = goals.replace(valid=goals.valid & (edge >= 0), orient_valid=goals.orient_valid & (edge >= 0))
+    return PlanResult(belief=belief, map_nodes=maps, edge_id=edge, cluster=jnp.where(reachable, cluster, -1),
+                      cost=cost, at_goal=at_goal, goals=goals, dist=dist)
+
+
+_plan_step_jit = jax.jit(_plan_step)
+
+
+def plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArrays, has_action, goal,
+              params: PlannerParams | None = None) -> PlanResult:
+    """One jitted planning step (ICRA'17 §III-D).
+
+    Args:
+      datg: `DeviceATG` (N nodes, E edges).
+      belief: (C, N) p(x_{t−1}) per cluster (`uniform_belief` at t = 0).
+      obs: `Observation` (per-cluster log-likelihoods over bank slots, observed features, robot frames).
+      last_action: `ActionArrays` of the executed action a_{t−1} (the graph's action capacity).
+      has_action: () bool; False skips the prediction step (t = 0).
+      goal: () int32 goal node.
+      params: `PlannerParams` (default constants).
+
+    Returns:
+      `PlanResult` (belief, map_nodes, edge_id, goals, ...). Never recompiles for new contents.
+    """
+    params = PlannerParams.default() if params is None else params
+    return _plan_step_jit(datg, belief, obs, last_action, jnp.asarray(has_action, bool),
+                          jnp.asarray(goal, jnp.int32), params)
+
+
+@jax.jit
+def _plan_step_aspects_jit(datg, bank, belief, aspects, obs, last_action, has_action, goal, params, lik_params):
+    from atgjax.aspects.likelihood import _log_likelihood_jit
+
+    loglik = _log_likelihood_jit(aspects, bank.slots, bank.valid, lik_params)
+    return _plan_step(datg, belief, obs.replace(loglik=loglik), last_action, has_action, goal, params)
+
+
+def plan_step_aspects(datg: DeviceATG, bank, belief, aspects, obs: Observation, last_action: ActionArrays,
+                      has_action, goal, params: PlannerParams | None = None, lik_params=None) -> PlanResult:
+    """`plan_step` that first computes obs.loglik = `atgjax.aspects.log_likelihood(aspects, bank, lik_params)`.
+
+    Args:
+      bank: `AspectBank` holding node i's aspect in slot `datg.node_slot[i]` (`ATG.bank()`).
+      aspects: stacked `Aspect` (C, K, ...), one per observed cluster.
+      obs: `Observation` whose `loglik` field is ignored (any (C, S) array).
+    """
+    from atgjax.aspects import LikelihoodParams
+
+    params = PlannerParams.default() if params is None else params
+    lik_params = LikelihoodParams.default() if lik_params is None else lik_params
+    return _plan_step_aspects_jit(datg, bank, belief, aspects, obs, last_action, jnp.asarray(has_action, bool),
+                                  jnp.asarray(goal, jnp.int32), params, lik_params)
+
+
+def shortest_path(atg, src: int, dst: int, *, equiv_cost: float = 1e-3, observed=None) -> list[int] | None:
+    """Host helper: the action edge ids of a shortest path src → dst on an `ATG` (Dijkstra, plain Python).
+
+    Equivalence links are traversed at `equiv_cost` and do not appear in the list (consecutive edges then
+    join equivalent nodes). a_VV edges are used only if `observed` is None or holds both their source nodes.
+
+    Returns:
+      [] when src == dst, None when dst is unreachable.
+    """
+    n = atg.num_nodes
+    for name, v in (("src", src), ("dst", dst)):
+        if not 0 <= int(v) < n:
+            raise ValueError(f"{name}: expected a node id in [0, {n}), got {v!r}")
+    observed = None if observed is None else set(int(i) for i in observed)
+    adj: list[list[tuple[float, int, int]]] = [[] for _ in range(n)]
+    for i, e in enumerate(atg.edges):
+        if e.kind == KIND_VV and observed is not None:
+            partner = atg.edges[e.pair].src if e.pair >= 0 else -1
+            if e.src not in observed or partner not in observed:
+                continue
+        adj[e.src].append((e.cost, e.dst, i))
+    for a, b in atg.equivalences:
+        adj[a].append((equiv_cost, b, -1))
+        adj[b].append((equiv_cost, a, -1))
+    best = {int(src): 0.0}
+    back: dict[int, tuple[int, int]] = {}
+    heap = [(0.0, int(src))]
+    while heap:
+        d, u = heapq.heappop(heap)
+        if u == dst:
+            break
+        if d > best.get(u, float("inf")):
+            continue
+        for c, v, eid in adj[u]:
+            nd = d + c
+            if nd < best.get(v, float("inf")):
+                best[v], back[v] = nd, (u, eid)
+                heapq.heappush(heap, (nd, v))
+    if int(dst) not in best:
+        return None
+    path, node = [], int(dst)
+    while node != int(src):
+        node, eid = back[node]
+        if eid >= 0:
+            path.append(eid)
+    return path[::-1]
