@@ -38,3 +38,35 @@ def test_report_and_drawing(tmp_path):
     assert selection_report(rv)["rule"] == "proximity"
     draw_selection(rv, [holder_demo()], tmp_path / "rv.png")
     assert (tmp_path / "rv.png").is_file()
+
+
+def test_observation_from_features_vmaps_and_splits():
+    import jax
+    import jax.numpy as jnp
+
+    from atgjax.learn import Step, learn_visual_visual
+    from atgjax.learn.demonstrators import socket_demo_variations
+    from atgjax.learn.recorder import demonstrations_from_batch, observation_from_features
+    from atgjax.vision.features_types import HierarchicalFeatures
+
+    demos = [socket_demo(seed=i, r_theta=0.1 * i) for i in range(2)]
+    # Camera rotated 90° about z and shifted: camera-frame features -> world frame must give the originals back.
+    cam_rot = jnp.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]])
+    cam_pos = jnp.array([0.1, 0.2, 1.0])
+    kf = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[d.keyframes for d in demos])  # (D, T, ...)
+
+    def one(o):
+        hf = HierarchicalFeatures(o.feature_ids, o.feature_level, o.feature_response, o.feature_uv,
+                                  (o.feature_xyz - cam_pos[None, None, :]) @ cam_rot, o.feature_valid)
+        return observation_from_features(hf, o.cluster_valid, o.frame_pos, o.frame_rot, cam_pos, cam_rot,
+                                         holding=o.holding, force=o.force)
+
+    batched = jax.jit(jax.vmap(jax.vmap(one)))(kf)
+    out = demonstrations_from_batch(batched, "socket_on_bolt", FRAMES, (Step("VV"),))
+    np.testing.assert_allclose(out[1].keyframes.feature_xyz, demos[1].keyframes.feature_xyz, atol=1e-6)
+    a, _ = learn_visual_visual(out, n_pairs=2)
+    b, _ = learn_visual_visual(demos, n_pairs=2)
+    np.testing.assert_array_equal(np.asarray(a.tool_ids), np.asarray(b.tool_ids))
+    v = socket_demo_variations(0, 5)
+    assert v["r_xy"].shape == (5, 2) and np.all(np.abs(v["r_theta"]) <= 0.2)
+    assert np.all(np.linalg.norm(v["b_xy"], axis=1) <= 0.03)

@@ -6,7 +6,17 @@ Main entry points:
 - `build_atg(demos)` -> `BuildResult` (ATG from one demonstration, or distilled from several)
 - `learn_visual_visual(demos, n_pairs)` -> (`VisualVisual`, `VVSelection`); `learn_robot_visual`,
   `learn_robot_proprio`, `learn_step`
+- `recorder.observation_from_features` (jit/vmap-able, camera -> world) and
+  `recorder.demonstrations_from_batch` to record many demonstrations at once; `Recorder` step by step
 - pure selection functions in `atgjax.learn.select` (consistency score, lowest-variance pairs, tool stability)
+
+For the socket-placement study (n demonstrations of "put the socket on top of the bolt"):
+
+    >>> action, sel = learn_visual_visual(demos, n_pairs=5)   # n = 1: single rule; n >= 2: distilled
+    >>> sel.tool_ids, sel.target_ids, sel.offsets, sel.valid  # (N, 3), (N, 3), (N, 3) world, target -> tool; (N,)
+    >>> res = build_atg(demos, learn_kwargs={0: {"n_pairs": 5}})
+    >>> nodes = res.step_nodes[0]                             # {"src": tool, "target": bolt, "dst": interaction}
+    >>> tool_aspect = res.atg.nodes[nodes["src"]].aspect; bank = res.atg.bank()
 """
 
 from atgjax.learn import select

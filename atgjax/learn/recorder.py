@@ -67,3 +67,43 @@ class Recorder:
             raise ValueError(f"keyframes: a demonstration needs at least 2 keyframes, recorded {len(self.observations)}")
         return Demonstration(self.task, self.frame_names, stack_observations(self.observations), tuple(self.steps),
                              camera=self.camera, meta=self.meta)
+
+
+def observation_from_features(hf, cluster_valid, frame_pos, frame_rot, cam_pos, cam_rot, *, holding=None,
+                              force=None, force_valid=None, rgb=None, depth=None, cluster_labels=None) -> Observation:
+    """An `Observation` from per-cluster hierarchical features in the camera frame (traceable: jit / vmap it).
+
+    Args:
+      hf: `HierarchicalFeatures` with a leading cluster axis: ids (C, K, 3), level (C, K), response (C, K),
+        uv (C, K, 2), xyz (C, K, 3) camera frame, valid (C, K).
+      cluster_valid: (C,) bool; frame_pos: (R, 3), frame_rot: (R, 3, 3) world; cam_pos (3,), cam_rot (3, 3)
+        the camera's world pose (MuJoCo cam_xpos, cam_xmat).
+      holding: (R,) bool (default False); force: (3,) body frame, N (default zeros, force_valid False).
+
+    Returns:
+      `Observation` with feature_xyz in the world frame (x_world = cam_rot @ x_cam + cam_pos).
+    """
+    import jax.numpy as jnp
+
+    r = frame_pos.shape[-2]
+    xyz_world = hf.xyz @ jnp.swapaxes(cam_rot, -1, -2) + cam_pos[None, None, :]
+    return Observation(
+        feature_ids=hf.ids.astype(jnp.int32), feature_level=hf.level.astype(jnp.int32),
+        feature_response=hf.response.astype(jnp.float32), feature_xyz=xyz_world.astype(jnp.float32),
+        feature_uv=hf.uv.astype(jnp.float32), feature_valid=hf.valid & cluster_valid[:, None],
+        cluster_valid=cluster_valid, frame_pos=frame_pos.astype(jnp.float32), frame_rot=frame_rot.astype(jnp.float32),
+        holding=jnp.zeros((r,), bool) if holding is None else holding,
+        force=jnp.zeros((3,), jnp.float32) if force is None else force.astype(jnp.float32),
+        force_valid=jnp.asarray(force is not None if force_valid is None else force_valid),
+        cam_pos=cam_pos.astype(jnp.float32), cam_rot=cam_rot.astype(jnp.float32),
+        rgb=rgb, depth=depth, cluster_labels=cluster_labels)
+
+
+def demonstrations_from_batch(keyframes: Observation, task: str, frame_names, steps, *, camera=None,
+                              metas=None) -> list[Demonstration]:
+    """Split keyframes recorded in batch, leading axes (D, T, ...), into D `Demonstration`s (host side)."""
+    n = int(np.shape(keyframes.feature_ids)[0])
+    metas = metas or [{} for _ in range(n)]
+    host = jax.tree_util.tree_map(np.asarray, keyframes)
+    return [Demonstration(task, tuple(frame_names), jax.tree_util.tree_map(lambda x: x[d], host), tuple(steps),
+                          camera=camera, meta=dict(metas[d])) for d in range(n)]
