@@ -239,11 +239,20 @@ def test_bfloat16_path_close_to_float32(setup):
         assert 0.0 < err <= RTOL_BF16, (name, err)  # > 0: the lower precision really is used
 
 
-def test_fc_features_matches_plain_matmuls():
+def test_fc_features_matches_plain_matmuls(monkeypatch):
+    import dataclasses
+
+    from atgjax.vision import alexnet
+
+    # fc widths narrowed to 8 to keep the test small (fc6 keeps its 9216 inputs); the PyTorch check is in
+    # test_weights.py.
+    monkeypatch.setitem(alexnet.ARCH_SPECS, "torchvision",
+                        dataclasses.replace(alexnet.ARCH_SPECS["torchvision"], fc_sizes=(8, 8, 4)))
     params = vision.init_params(jax.random.PRNGKey(0), "torchvision")
+    params = {k: {"w": v["w"], "b": v["b"] + 0.01} for k, v in params.items()}
     images = vision.preprocess(jax.random.uniform(jax.random.PRNGKey(2), (1, 67, 67, 3)), "torchvision")
     fc7 = vision.fc_features(params, images, "torchvision")
-    assert fc7.shape == (1, 4096)
+    assert fc7.shape == (1, 8)
     # Reference: pool5 1x1 at 67 px -> adaptive average pool replicates it to 6x6, flattened (C, H, W).
     conv5 = np.asarray(vision.conv_activations(params, images, "torchvision")["conv5"], np.float64)
     p5 = conv5[:, :3, :3].max(axis=(1, 2))  # (1, 256): the single 3x3/2 pooling window
@@ -281,3 +290,14 @@ def test_demo_smoke(tmp_path, monkeypatch):
     assert summary["layers"]["conv5"] == [1, 3, 3, 256]
     with pytest.raises(KeyError, match="image_size"):
         demo.run_from_config({"image_size": 67}, tmp_path)  # typo'd keys fail loudly
+
+
+def test_flax_module_matches_functional_core(setup):
+    arch, params, images, expected = setup
+    model = vision.AlexNet(arch)
+    variables = jax.eval_shape(model.init, jax.random.PRNGKey(0), images)
+    # The module's variable tree is exactly the functional parameter dict (so loaded weights plug in).
+    assert jax.tree.map(lambda x: x.shape, variables["params"]) == jax.tree.map(lambda x: x.shape, params)
+    got = model.apply({"params": params}, images)
+    for name in vision.CONV_LAYERS:
+        np.testing.assert_array_equal(np.asarray(got[name]), np.asarray(expected[name]))

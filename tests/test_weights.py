@@ -308,3 +308,42 @@ def test_caffemodel_converter(tmp_path, good_caffe, v1):
     (tmp_path / "cut.caffemodel").write_bytes(net[: len(net) // 2])
     with pytest.raises(ValueError, match="cut.caffemodel: not a readable .caffemodel"):
         caffe_convert.convert_caffemodel(tmp_path / "cut.caffemodel", tmp_path / "cut.npz")
+
+
+@pytest.mark.parametrize("size", [67, 99])  # pool5 1x1 and 2x2: the adaptive 6x6 pool replicates / overlaps bins
+def test_fc7_vs_pytorch_with_narrow_fc(fixture, tmp_path, monkeypatch, size):
+    """fc layers through the loader and `fc_features`, against PyTorch: pool5 → adaptive avg pool → flatten (C, H, W)
+    → fc6 → ReLU → fc7 → ReLU. The fc widths are narrowed to 8 (fc6's 9216 inputs kept) to stay small."""
+    import dataclasses
+
+    torch = pytest.importorskip("torch")
+    from torch import nn
+
+    from atgjax.vision import alexnet
+
+    monkeypatch.setitem(alexnet.ARCH_SPECS, "torchvision",
+                        dataclasses.replace(alexnet.ARCH_SPECS["torchvision"], fc_sizes=(8, 8, 4)))
+    state_dict, data = fixture
+    torch.manual_seed(0)
+    features = nn.Sequential(
+        nn.Conv2d(3, 64, 11, 4, 2), nn.ReLU(), nn.MaxPool2d(3, 2), nn.Conv2d(64, 192, 5, padding=2), nn.ReLU(),
+        nn.MaxPool2d(3, 2), nn.Conv2d(192, 384, 3, padding=1), nn.ReLU(), nn.Conv2d(384, 256, 3, padding=1),
+        nn.ReLU(), nn.Conv2d(256, 256, 3, padding=1), nn.ReLU(), nn.MaxPool2d(3, 2))
+    classifier = nn.Sequential(nn.Dropout(), nn.Linear(9216, 8), nn.ReLU(), nn.Dropout(), nn.Linear(8, 8), nn.ReLU(),
+                               nn.Linear(8, 4))
+    features.load_state_dict({k.removeprefix("features."): torch.from_numpy(v) for k, v in state_dict.items()})
+    full = {f"features.{k}": v for k, v in features.state_dict().items()}
+    full.update({f"classifier.{k}": v for k, v in classifier.state_dict().items()})
+    torch.save(full, tmp_path / "narrow.pth")
+    params = vision.load_torchvision_alexnet(tmp_path / "narrow.pth")
+    assert params["fc6"]["w"].shape == (9216, 8)
+
+    rgb = np.asarray(jax.random.uniform(jax.random.PRNGKey(size), (2, size, size, 3)))
+    images = vision.preprocess(rgb, "torchvision")
+    ours = vision.fc_features(params, images, "torchvision")
+    with torch.no_grad():
+        x = torch.from_numpy(np.asarray(images).transpose(0, 3, 1, 2).copy())
+        pooled = nn.AdaptiveAvgPool2d((6, 6))(features(x))
+        ref = classifier[:6].eval()(torch.flatten(pooled, 1)).numpy()
+    assert np.max(ref) > 0
+    np.testing.assert_allclose(np.asarray(ours), ref, rtol=0, atol=RTOL_GOLDEN * np.max(np.abs(ref)))

@@ -1,10 +1,13 @@
 """Vision: the AlexNet port (Flax/JAX), weight loaders, preprocessing, the masked forward pass.
 
+`conv_activations` etc. are the functional core; `AlexNet` is the Flax linen module over it (same params).
+
 Engineer B's hierarchical-features names are re-exported below the AlexNet block.
 """
 
 from atgjax.vision.alexnet import (
     ARCH_SPECS,
+    AlexNet,
     ARCHS,
     CONV_LAYERS,
     arch_spec,
@@ -32,6 +35,7 @@ from atgjax.vision.weights import (
 
 __all__ = [
     "ARCH_SPECS",
+    "AlexNet",
     "ARCHS",
     "CONV_LAYERS",
     "HierarchicalFeatures",

@@ -20,10 +20,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import linen as nn
 from jax import lax
 
 ARCHS = ("caffenet", "torchvision")
@@ -331,3 +333,38 @@ def fc_features(params: Mapping, images: jax.Array, arch: str = "caffenet", mask
     for name in ("fc6", "fc7"):
         flat = jax.nn.relu(flat @ params[name]["w"] + params[name]["b"][None, :])
     return flat
+
+
+class _ConvParams(nn.Module):
+    """Declares one conv layer's "w" (HWIO, He-normal) and "b" (zeros) under the layer's name."""
+
+    w_shape: tuple[int, ...]
+    b_shape: tuple[int, ...]
+
+    @nn.compact
+    def __call__(self) -> dict[str, jax.Array]:
+        fan_in = int(np.prod(self.w_shape[:-1]))
+        return {"w": self.param("w", nn.initializers.normal(math.sqrt(2.0 / fan_in)), self.w_shape, jnp.float32),
+                "b": self.param("b", nn.initializers.zeros, self.b_shape, jnp.float32)}
+
+
+class AlexNet(nn.Module):
+    """Flax (linen) face of the same network: `AlexNet(arch).apply({"params": params}, images, mask)`.
+
+    Its variables are exactly the parameter dict above ({"conv1": {"w", "b"}, ...}), so `init` gives a tree
+    that `conv_activations` accepts and loaded weights plug into `apply`. fc layers are not part of the module.
+
+    Example:
+      >>> model = AlexNet("torchvision")
+      >>> variables = model.init(jax.random.PRNGKey(0), jnp.zeros((1, 67, 67, 3)))
+      >>> acts = model.apply(variables, images)            # == conv_activations(variables["params"], images, ...)
+    """
+
+    arch: str = "caffenet"
+    dtype: Any = None
+
+    @nn.compact
+    def __call__(self, images: jax.Array, mask: jax.Array | None = None) -> dict[str, jax.Array]:
+        spec = arch_spec(self.arch)
+        params = {name: _ConvParams(w, b, name=name)() for name, (w, b) in spec.conv_shapes().items()}
+        return conv_activations(params, images, self.arch, mask=mask, dtype=self.dtype)
