@@ -1,0 +1,261 @@
+"""Batched RGB-D + segmentation renderer in JAX: one `mjx.ray` per pixel, vmapped over pixels and worlds.
+
+Intrinsics are exactly `atgjax.geometry.Camera.from_mujoco(model, camera, width, height)` (pinhole from the
+camera's fovy, square pixels, pixel centres at +0.5); the camera frame is MuJoCo's (x right, y up, looking
+down −z) and its world pose is `data.cam_xpos / cam_xmat`. Depth is the distance along the optical axis.
+
+Shading: the geom's colour (geom rgba, or its material's rgba, or for a checker-textured material the
+texture's two colours painted as a 3-D checker of the texture's cell size in the geom's local frame), times
+Lambertian lighting from the model's first light (ambient + diffuse · max(0, n·(−l))). Normals are analytic
+per primitive (plane, sphere, capsule, ellipsoid, box); meshes fall back to facing the camera. Only geoms of
+groups 0-2 with non-zero alpha are seen (collision-only geoms are group 3, alpha 0).
+`render_reference` renders the same view with `mujoco.Renderer` (needs MUJOCO_GL=egl headless).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from atgjax.geometry.camera import Camera
+
+VISIBLE_GROUPS = (1, 1, 1, 0, 0, 0)
+PATTERN_NONE, PATTERN_CHECKER = 0, 1
+
+
+@struct.dataclass
+class RenderOutput:
+    """One view (a batch adds a leading axis).
+
+    Attributes:
+      rgb: (H, W, 3) float32 in [0, 1]; depth: (H, W) float32 metres along the optical axis, 0 = no hit;
+      geom_id: (H, W) int32, −1 = no hit; body_id: (H, W) int32, −1 = no hit.
+    """
+
+    rgb: jnp.ndarray
+    depth: jnp.ndarray
+    geom_id: jnp.ndarray
+    body_id: jnp.ndarray
+
+
+@struct.dataclass
+class Shading:
+    """Per-geom colours and patterns (host-built from an MjModel by `shading_from_model`).
+
+    Attributes: rgb1, rgb2: (ngeom, 3) in [0, 1]; pattern: (ngeom,) int32 (0 flat, 1 checker); cell: (ngeom,) metres.
+    """
+
+    rgb1: jnp.ndarray
+    rgb2: jnp.ndarray
+    pattern: jnp.ndarray
+    cell: jnp.ndarray
+
+
+def shading_from_model(model) -> Shading:
+    """Colours and checker patterns of every geom of a `mujoco.MjModel`, mirroring its materials/textures."""
+    import mujoco
+
+    if not isinstance(model, mujoco.MjModel):
+        raise TypeError(f"model: expected a mujoco.MjModel, got {type(model).__name__}")
+    n = model.ngeom
+    rgb1 = np.array(model.geom_rgba[:, :3], np.float32)
+    rgb2 = rgb1.copy()
+    pattern = np.zeros(n, np.int32)
+    cell = np.ones(n, np.float32)
+    role_rgb = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
+    for g in range(n):
+        mat = model.geom_matid[g]
+        if mat < 0:
+            continue
+        rgb1[g] = rgb2[g] = model.mat_rgba[mat, :3]
+        tex = model.mat_texid[mat, role_rgb]
+        if tex < 0:
+            continue
+        w, h, adr, nc = model.tex_width[tex], model.tex_height[tex], model.tex_adr[tex], model.tex_nchannel[tex]
+        img = np.asarray(model.tex_data[adr : adr + w * h * nc]).reshape(h, w, nc)[..., :3] / 255.0
+        tint = model.mat_rgba[mat, :3]
+        rgb1[g], rgb2[g] = img[0, 0] * tint, img[0, w // 2] * tint
+        pattern[g] = PATTERN_CHECKER
+        # With texuniform, mujoco.Renderer paints one checker cell per 1 / texrepeat metres.
+        cell[g] = 1.0 / max(float(model.mat_texrepeat[mat, 0]), 1e-6)
+    return Shading(jnp.asarray(rgb1), jnp.asarray(rgb2), jnp.asarray(pattern), jnp.asarray(cell))
+
+
+def _cam_id(mjx_model, camera) -> int:
+    if isinstance(camera, (int, np.integer)):
+        cam = int(camera)
+    else:
+        from atgjax.sim.scenes import name_id
+
+        cam = name_id(mjx_model, "camera", camera)
+    if not 0 <= cam < mjx_model.ncam:
+        raise ValueError(f"camera: no camera {camera!r} in the model (it has {mjx_model.ncam})")
+    return cam
+
+
+def camera_intrinsics(mjx_model, camera, width: int, height: int) -> Camera:
+    """`Camera` of `camera` (id or name) at width x height; equals `Camera.from_mujoco` (works under jit)."""
+    cam = _cam_id(mjx_model, camera)
+    fovy = jnp.asarray(mjx_model.cam_fovy)[cam]
+    f = 0.5 * height / jnp.tan(jnp.deg2rad(fovy) / 2.0)
+    return Camera(fx=f.astype(jnp.float32), fy=f.astype(jnp.float32), cx=jnp.asarray(width / 2.0, jnp.float32),
+                  cy=jnp.asarray(height / 2.0, jnp.float32), width=int(width), height=int(height))
+
+
+def camera_pose(mjx_model, data, camera):
+    """World pose of `camera`: (pos (..., 3), rot (..., 3, 3)) camera-to-world, MuJoCo camera frame."""
+    cam = _cam_id(mjx_model, camera)
+    return data.cam_xpos[..., cam, :], data.cam_xmat[..., cam, :, :]
+
+
+def _normal_local(gtype, size, p):
+    """Outward surface normal (3,) at local point p of a primitive of type gtype (MuJoCo mjtGeom)."""
+    safe = lambda v: v / jnp.maximum(jnp.linalg.norm(v), 1e-12)  # noqa: E731
+    plane = jnp.array([0.0, 0.0, 1.0])
+    sphere = safe(p)
+    capsule = safe(p - jnp.array([0.0, 0.0, 1.0]) * jnp.clip(p[2], -size[1], size[1]))
+    ellipsoid = safe(p / jnp.square(jnp.maximum(size, 1e-9)))
+    ratio = jnp.abs(p) / jnp.maximum(size, 1e-9)
+    axis = jnp.argmax(ratio)
+    box = jax.nn.one_hot(axis, 3) * jnp.sign(p[axis])
+    table = jnp.stack([plane, jnp.zeros(3), sphere, capsule, ellipsoid, jnp.zeros(3), box, jnp.zeros(3)])
+    return table[jnp.clip(gtype, 0, 7)]
+
+
+def _shade(mjx_model, data, shading, gid, hit, ray_dir):
+    """RGB (3,) of one hit (gid >= 0) at world point `hit` seen along unit `ray_dir`."""
+    g = jnp.maximum(gid, 0)
+    gtype = jnp.asarray(np.asarray(mjx_model.geom_type), jnp.int32)[g]
+    rot = data.geom_xmat[g]
+    p = rot.T @ (hit - data.geom_xpos[g])
+    n_local = _normal_local(gtype, mjx_model.geom_size[g], p)
+    n_local = jnp.where(jnp.linalg.norm(n_local) > 0.5, n_local, -(rot.T @ ray_dir))
+    n = rot @ n_local
+    n = jnp.where(jnp.dot(n, ray_dir) > 0, -n, n)
+    cell = shading.cell[g]
+    q = jnp.floor((p - 0.5 * cell * n_local) / cell)
+    odd = jnp.mod(jnp.sum(q), 2.0) > 0.5
+    base = jnp.where((shading.pattern[g] == PATTERN_CHECKER) & odd, shading.rgb2[g], shading.rgb1[g])
+    if mjx_model.nlight:
+        light = mjx_model.light_dir[0]
+        ambient, diffuse = mjx_model.light_ambient[0], mjx_model.light_diffuse[0]
+    else:
+        light, ambient, diffuse = jnp.array([0.0, 0.0, -1.0]), jnp.full(3, 0.3), jnp.full(3, 0.7)
+    light = light / jnp.linalg.norm(light)
+    lit = ambient + diffuse * jnp.maximum(0.0, -jnp.dot(n, light))
+    return jnp.clip(base * lit, 0.0, 1.0)
+
+
+def render(mjx_model, data, camera, width: int, height: int, shading: Shading | None = None,
+           pixels_per_chunk: int | None = None) -> RenderOutput:
+    """Render one world from `camera` by ray casting (`mjx.ray` per pixel). Takes unbatched data: vmap for
+    batches, or use `render_batch`. jit-able (camera, width, height, pixels_per_chunk static).
+
+    Args:
+      mjx_model: `mjx.put_model(model)`; data: one world's `mjx.Data` after kinematics (cam_xpos, geom_xpos).
+      camera: camera id or name; width, height: pixels.
+      shading: `shading_from_model(model)`; None = flat geom / material colours.
+      pixels_per_chunk: cast this many rays at a time (lax.map over chunks) to bound memory; None = all.
+
+    Returns:
+      `RenderOutput` rgb (H, W, 3), depth (H, W), geom_id (H, W), body_id (H, W).
+    """
+    from mujoco import mjx
+
+    width, height = int(width), int(height)
+    if width <= 0 or height <= 0:
+        raise ValueError(f"width/height: expected positive pixel counts, got {width} x {height}")
+    if shading is None:
+        rgba = jnp.where((jnp.asarray(mjx_model.geom_matid) >= 0)[:, None],
+                         mjx_model.mat_rgba[jnp.maximum(jnp.asarray(mjx_model.geom_matid), 0)], mjx_model.geom_rgba)
+        shading = Shading(rgba[:, :3], rgba[:, :3], jnp.zeros((mjx_model.ngeom,), jnp.int32),
+                          jnp.ones((mjx_model.ngeom,)))
+    intr = camera_intrinsics(mjx_model, camera, width, height)
+    cam_pos, cam_rot = camera_pose(mjx_model, data, camera)
+    rays_cam = intr.pixel_rays().reshape(-1, 3)  # (P, 3), z = -1
+    rays_world = rays_cam @ cam_rot.T
+    length = jnp.linalg.norm(rays_world, axis=-1)
+    unit = rays_world / length[:, None]
+
+    def cast(vec):
+        dist, gid = mjx.ray(mjx_model, data, cam_pos, vec, geomgroup=VISIBLE_GROUPS)
+        hit = gid >= 0
+        rgb = _shade(mjx_model, data, shading, gid, cam_pos + dist * vec, vec)
+        return jnp.where(hit, rgb, 0.0), jnp.where(hit, dist, 0.0), jnp.where(hit, gid, -1)
+
+    n_pix = unit.shape[0]
+    if pixels_per_chunk is None or pixels_per_chunk >= n_pix:
+        rgb, dist, gid = jax.vmap(cast)(unit)
+    else:
+        chunk = int(pixels_per_chunk)
+        n_chunks = -(-n_pix // chunk)
+        padded = jnp.concatenate([unit, jnp.tile(unit[:1], (n_chunks * chunk - n_pix, 1))]).reshape(n_chunks, chunk, 3)
+        rgb, dist, gid = jax.lax.map(jax.vmap(cast), padded)
+        rgb, dist, gid = rgb.reshape(-1, 3)[:n_pix], dist.reshape(-1)[:n_pix], gid.reshape(-1)[:n_pix]
+    depth = dist / length  # ray length per unit depth along the optical axis
+    body = jnp.where(gid >= 0, jnp.asarray(np.asarray(mjx_model.geom_bodyid), jnp.int32)[jnp.maximum(gid, 0)], -1)
+    return RenderOutput(rgb=rgb.reshape(height, width, 3).astype(jnp.float32),
+                        depth=depth.reshape(height, width).astype(jnp.float32),
+                        geom_id=gid.reshape(height, width).astype(jnp.int32),
+                        body_id=body.reshape(height, width).astype(jnp.int32))
+
+
+@partial(jax.jit, static_argnames=("camera", "width", "height", "pixels_per_chunk"))
+def render_batch(mjx_model, data, camera, width: int, height: int, shading: Shading | None = None,
+                 pixels_per_chunk: int | None = None) -> RenderOutput:
+    """Jitted `render` vmapped over a batch of worlds (data with a leading axis B): outputs (B, H, W, ...)."""
+    return jax.vmap(lambda d: render(mjx_model, d, camera, width, height, shading, pixels_per_chunk))(data)
+
+
+def render_reference(model, data, camera, width: int, height: int, renderer=None):
+    """Reference view with `mujoco.Renderer` (C MuJoCo, OpenGL; MUJOCO_GL=egl headless).
+
+    Args: model `mujoco.MjModel`, data `mujoco.MjData` (forward-evaluated); renderer: reuse a
+      `mujoco.Renderer(model, height, width)` (None = make and close one).
+
+    Returns:
+      dict rgb (H, W, 3) float32 [0, 1], depth (H, W) metres, geom_id (H, W) int32 (−1 = background/other).
+    """
+    import mujoco
+
+    own = renderer is None
+    renderer = mujoco.Renderer(model, height, width) if own else renderer
+    try:
+        opt = mujoco.MjvOption()
+        opt.sitegroup[:] = 0
+        renderer.update_scene(data, camera=camera, scene_option=opt)
+        rgb = renderer.render().astype(np.float32) / 255.0
+        renderer.enable_depth_rendering()
+        renderer.update_scene(data, camera=camera, scene_option=opt)
+        depth = renderer.render().astype(np.float32).copy()
+        renderer.disable_depth_rendering()
+        renderer.enable_segmentation_rendering()
+        renderer.update_scene(data, camera=camera, scene_option=opt)
+        seg = renderer.render()
+        renderer.disable_segmentation_rendering()
+    finally:
+        if own:
+            renderer.close()
+    geom = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1).astype(np.int32)
+    far = depth >= 0.99 * model.stat.extent * model.vis.map.zfar
+    depth = np.where((geom < 0) | far, 0.0, depth)
+    return {"rgb": rgb, "depth": depth, "geom_id": geom}
+
+
+__all__ = [
+    "PATTERN_CHECKER",
+    "PATTERN_NONE",
+    "RenderOutput",
+    "Shading",
+    "VISIBLE_GROUPS",
+    "camera_intrinsics",
+    "camera_pose",
+    "render",
+    "render_batch",
+    "render_reference",
+    "shading_from_model",
+]
