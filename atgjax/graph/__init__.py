@@ -4,6 +4,7 @@ Humanoids'16 §IV-B2)."""
 
 from atgjax.graph.atg import ATG, Edge, Node, chain
 from atgjax.graph.device import DeviceATG, freeze
+from atgjax.graph.draw import draw_atg, layout, save_figure
 from atgjax.graph.filter import (
     FilterParams,
     filter_step,
@@ -13,6 +14,18 @@ from atgjax.graph.filter import (
     transition_log_weights,
     uniform_belief,
     update,
+)
+from atgjax.graph.io import export, load_atg, save_atg, to_dot, to_graphml
+from atgjax.graph.ops import (
+    add_background,
+    add_equivalent_nodes,
+    add_hub,
+    connect,
+    drill_construction,
+    find_equivalent_nodes,
+    merge_until_path,
+    node_similarity,
+    union,
 )
 from atgjax.graph.planner import (
     Observation,
@@ -24,6 +37,14 @@ from atgjax.graph.planner import (
     plan_step_aspects,
     shortest_path,
     usable_edges,
+)
+from atgjax.graph.properties import (
+    estimate_region_of_attraction,
+    in_eps_region,
+    is_sufficient,
+    reachability_report,
+    reachable_from,
+    sufficiency_report,
 )
 
 __all__ = [
@@ -50,4 +71,27 @@ __all__ = [
     "uniform_belief",
     "update",
     "usable_edges",
+    "add_background",
+    "add_equivalent_nodes",
+    "add_hub",
+    "connect",
+    "draw_atg",
+    "drill_construction",
+    "estimate_region_of_attraction",
+    "export",
+    "find_equivalent_nodes",
+    "in_eps_region",
+    "is_sufficient",
+    "layout",
+    "load_atg",
+    "merge_until_path",
+    "node_similarity",
+    "reachability_report",
+    "reachable_from",
+    "save_atg",
+    "save_figure",
+    "sufficiency_report",
+    "to_dot",
+    "to_graphml",
+    "union",
 ]
