@@ -25,6 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+# Headless rendering needs EGL, and MuJoCo reads MUJOCO_GL when it is first imported: set it early (a user's
+# own setting wins).
+if "mujoco" not in __import__("sys").modules and not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
 from atgjax.utils import atomic_write_bytes, atomic_write_json, atomic_write_text, progress
 
 CATEGORIES = ("box", "mug", "can", "ball", "bottle", "lshape")
@@ -254,7 +260,12 @@ def generate_turntable(out_dir: str | os.PathLike, spec: TurntableSpec | str = "
         obj_geoms = {i for i in range(model.ngeom) if model.geom_bodyid[i] == model.body("object").id}
         noise_rng = np.random.default_rng(obj["_seed"])
         folder = out / obj["category"] / obj["object_id"]
-        with mujoco.Renderer(model, spec.height, spec.width) as renderer:
+        try:
+            renderer = mujoco.Renderer(model, spec.height, spec.width)
+        except Exception as err:  # no GL context: the usual cause is a missing MUJOCO_GL=egl on a headless box
+            raise RuntimeError(f"generate_turntable: cannot create a mujoco.Renderer ({err}); on a machine without "
+                               "a display set MUJOCO_GL=egl before MuJoCo is first imported") from err
+        with renderer:
             cam = mujoco.MjvCamera()
             cam.type = mujoco.mjtCamera.mjCAMERA_FREE
             cam.lookat[:] = (0.0, 0.0, 0.5 * obj["height_m"])

@@ -1,0 +1,348 @@
+"""Instance pose estimation study (ICRA'17 §IV-A, Table I) on the Washington RGB-D layout.
+
+    atgjax run configs/pose_estimation.yaml [--set key=value ...] [--out DIR]
+
+30° and 60° labelled frames are the memorized aspects, 45° frames the observations; the estimate is the
+turntable angle of the MAP aspect under the GGD likelihood (appearance + pose descriptors, no location
+descriptor, N5 = 30, N4 = 5, no conv3), in two forms: `atgjax.aspects.log_likelihood` (eqs. 1-8 with the
+GGD partition function) and the GGD kernel without it (`pose_kernel`, which explains why). Baselines run
+on the same frames in the same run: a global CNN descriptor nearest neighbour (masked conv5 max/mean
+pooled, fc7 when available; cosine), a depth-only nearest neighbour, and chance. β, C_q (and the kernel's
+pose weight w_q) are also fitted with optax on held-out training views (`pose_fit`), and the test error is
+reported with the paper's constants and with the fitted ones.
+
+Outputs in `out_dir`: results.csv, summary.json, methods.png, matches.png.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import dataclasses
+import functools
+import io
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from atgjax.studies import pose_protocol as protocol
+from atgjax.utils import atomic_write_json, atomic_write_text, progress
+from atgjax.utils.config import deep_merge
+
+
+_TURNTABLE_FIELDS = ("categories", "instances_per_category", "frames_per_turn", "label_every", "width", "height",
+                     "fovy_deg", "distance_m", "crop_margin_px", "depth_noise_m", "hole_fraction",
+                     "write_unlabelled", "seed")
+
+
+def default_config() -> dict:
+    """Every knob of the study (units in the names); YAML configs are merged over this (unknown keys fail)."""
+    return {
+        "experiment": "pose_estimation",
+        "seed": 0,
+        "data": {
+            "source": "turntable",  # "turntable" (synthetic, generated if missing) or "washington" (real files)
+            "root": None,  # dataset root; turntable default: <out_dir>/turntable_data
+            # a named size of atgjax.data.SIZES; any TurntableSpec field set here (not None) overrides it
+            "turntable": {"size": "small", **{k: None for k in _TURNTABLE_FIELDS}},
+            "categories": None,  # keep only these categories (None = all)
+            "objects": None,  # keep only these object ids "<category>_<instance>" (None = all)
+            "max_objects": None,  # first n objects in sorted order (None = all)
+            "label_stride": 1,  # keep every n-th labelled frame per video (1 = the paper's: all of them)
+            "strict": True,  # malformed names / incomplete frames raise instead of being skipped
+        },
+        "camera": {"focal_px": None, "full_width_px": 640, "full_height_px": 480},  # None: turntable.json / Kinect
+        "features": {
+            "arch": "caffenet",
+            "weights": None,  # a weights file; None = $ATGJAX_WEIGHTS or the embedded untrained default
+            "input_size_px": 99,  # crops are padded square and resized to this
+            "n_per_layer": [30, 5, 0],  # (N5, N4, N3), the paper's pose setting
+            "mask_dilate_px": 2,
+        },
+        # the paper's constants (ICRA'17 §III-B); forms: "normalized" = atgjax.aspects.log_likelihood (eqs. 1-8
+        # literally, with the GGD partition function), "kernel" = the GGD kernel without it (pose_kernel.py);
+        # w_q weights the pose term of the kernel form; `main` is the form of the headline and matches.png.
+        "likelihood": {"beta": 0.1, "c_q": 0.1, "w_q": 1.0, "forms": ["normalized", "kernel"], "main": "kernel"},
+        "protocol": {"memory": "all", "match_chunk": 8},  # memory: "all" objects or "same_object"
+        "baselines": {"global_cnn": True, "fc7": True, "depth": True, "depth_size_px": 24, "chance_draws": 200},
+        "fit": {"enabled": True, "steps": 40, "learning_rate": 0.05, "batch": 8, "seed": 0},
+        "output": {"n_match_examples": 4},
+    }
+
+
+def _load_dataset(cfg: dict, out_dir: Path):
+    """Find or generate the dataset; return (index records, focal_px, label, manifest or None)."""
+    from atgjax.data import KINECT_FOCAL_PX, SIZES, generate_turntable, scan_dataset
+
+    data = cfg["data"]
+    manifest = None
+    if data["source"] == "turntable":
+        size = data["turntable"]["size"]
+        if size not in SIZES:
+            raise ValueError(f"data.turntable.size: expected one of {sorted(SIZES)}, got {size!r}")
+        spec = dataclasses.replace(SIZES[size], **{
+            k: tuple(v) if isinstance(v, list) else v for k, v in data["turntable"].items()
+            if k != "size" and v is not None})
+        spec = dataclasses.replace(spec, seed=int(spec.seed + cfg["seed"]))
+        root = Path(data["root"]) if data["root"] else out_dir / "turntable_data"
+        mpath = root / "turntable.json"
+        if mpath.is_file():
+            manifest = json.loads(mpath.read_text())
+        wanted = json.loads(json.dumps(dataclasses.asdict(spec)))
+        if manifest is None or manifest.get("spec") != wanted:
+            manifest = generate_turntable(root, spec)
+        focal = manifest["camera"]["focal_px"]
+        full = (manifest["camera"]["width"], manifest["camera"]["height"])
+        label = f"synthetic MuJoCo turntable ('{size}')"
+    elif data["source"] == "washington":
+        if not data["root"]:
+            raise ValueError("data.root: required for data.source = 'washington' (the rgbd-dataset folder)")
+        root = Path(data["root"])
+        focal = KINECT_FOCAL_PX
+        full = (cfg["camera"]["full_width_px"], cfg["camera"]["full_height_px"])
+        label = "Washington RGB-D Objects"
+    else:
+        raise ValueError(f"data.source: expected 'turntable' or 'washington', got {data['source']!r}")
+    if cfg["camera"]["focal_px"]:
+        focal = float(cfg["camera"]["focal_px"])
+    index = scan_dataset(root, categories=data["categories"], objects=data["objects"], strict=data["strict"])
+    objects = index.objects()
+    if data["max_objects"]:
+        objects = objects[: int(data["max_objects"])]
+    records = [r for r in index.records if r.object_id in objects]
+    stride = int(data["label_stride"])
+    if stride > 1:
+        keep = []
+        for key in sorted({(r.object_id, r.video) for r in records}):
+            group = sorted((r for r in records if (r.object_id, r.video) == key), key=lambda r: r.frame)
+            keep += group[::stride]
+        records = sorted(keep, key=lambda r: (r.category, r.instance, r.video, r.frame))
+    return records, float(focal), full, f"{label}, {len(objects)} objects", manifest
+
+
+_FORMS = {"normalized": "normalized GGD", "kernel": "GGD kernel"}
+_FIT_RANGES = {"beta": (0.02, 2.0), "c_q": (1e-3, 1.0), "w_q": (1e-2, 1e2)}
+
+
+def _method_name(form: str, fitted: bool) -> str:
+    if form == "normalized":
+        return f"hier. CNN, normalized GGD ({'fitted β, C_q' if fitted else 'paper β, C_q'})"
+    return f"hier. CNN, GGD kernel ({'fitted β, C_q, w_q' if fitted else 'paper β, C_q'})"
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _score_chunk(score_fn, params, obs_stack, memory):
+    return jax.lax.map(lambda o: score_fn(params, o, memory), obs_stack)
+
+
+def _score_all(score_fn, params, obs_aspects, memory, chunk: int):
+    """(T, A) scores of every observation against the bank, `chunk` observations per call (bounded memory)."""
+    params = {k: jnp.asarray(v, jnp.float32) for k, v in params.items()}
+    rows = []
+    for i in range(0, len(obs_aspects), chunk):
+        part = obs_aspects[i:i + chunk]
+        stack = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *(part + [part[-1]] * (chunk - len(part))))
+        rows.append(np.asarray(_score_chunk(score_fn, params, stack, memory))[: len(part)])
+    return np.concatenate(rows, 0)
+
+
+def _time_matching(score_fn, params, obs_aspect, memory, repeats: int = 5) -> float:
+    """Median seconds to score one observation against the whole memory (warm, jitted)."""
+    params = {k: jnp.asarray(v, jnp.float32) for k, v in params.items()}
+    stack = jax.tree_util.tree_map(lambda x: x[None], obs_aspect)
+    jax.block_until_ready(_score_chunk(score_fn, params, stack, memory))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(_score_chunk(score_fn, params, stack, memory))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
+    """Run the study; write results.csv, summary.json, methods.png, matches.png into `out_dir`.
+
+    Args:
+      config: a dict merged over `default_config()` (unknown keys raise KeyError).
+      out_dir: output folder.
+      feature_fn: hierarchical feature extractor override (tests); default `atgjax.vision.hierarchical_features`.
+
+    Returns:
+      The summary dict (also in summary.json), with a one-line "headline".
+    """
+    from atgjax.aspects import AspectBank, LikelihoodParams, log_likelihood
+    from atgjax.data import load_frame
+    from atgjax.studies.pose_features import depth_descriptors, extract_aspects, global_descriptors, prepare_frame
+    from atgjax.studies.pose_fit import fit_positive_params, heldout_training_split
+    from atgjax.studies.pose_kernel import kernel_scores_one, memory_descriptors
+    from atgjax.studies.pose_plots import PAPER_TABLE_I, plot_matches, plot_methods
+    from atgjax.vision import resolve_weights
+
+    cfg = deep_merge(default_config(), copy.deepcopy(config), strict=True)
+    if cfg["protocol"]["memory"] not in ("all", "same_object"):
+        raise ValueError(f"protocol.memory: expected 'all' or 'same_object', got {cfg['protocol']['memory']!r}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    timings = {}
+    t_start = time.perf_counter()
+
+    t0 = time.perf_counter()
+    records, focal, full_size, dataset_label, manifest = _load_dataset(cfg, out_dir)
+    train, test = protocol.split_train_test(records)
+    timings["dataset_s"] = time.perf_counter() - t0
+
+    fc = cfg["features"]
+    t0 = time.perf_counter()
+    frames = [load_frame(r) for r in train + test]
+    prepared = [prepare_frame(f, int(fc["input_size_px"]), focal_px=focal, full_size=full_size,
+                              mask_dilate_px=int(fc["mask_dilate_px"])) for f in frames]
+    timings["load_prepare_s"] = time.perf_counter() - t0
+    n_train = len(train)
+    angles = np.asarray([f.angle_deg for f in frames], np.float64)
+    objects = np.asarray([r.object_id for r in train + test])
+    videos = np.asarray([r.video for r in train + test])
+
+    want_fc7 = bool(cfg["baselines"]["global_cnn"] and cfg["baselines"]["fc7"])
+    params, identity = resolve_weights(fc["weights"], arch=fc["arch"], include_fc=want_fc7)
+
+    aspects, feats, feat_s = extract_aspects(params, prepared,
+                                             n_per_layer=fc["n_per_layer"], arch=fc["arch"], feature_fn=feature_fn)
+    timings["features_total_s"] = float(np.sum(feat_s))
+    timings["features_first_frame_s"] = float(feat_s[0])
+    timings["features_per_frame_s"] = float(np.median(feat_s[1:])) if len(feat_s) > 1 else float(feat_s[0])
+
+    bank = AspectBank.from_aspects(aspects[:n_train], capacity=n_train)
+    obs = aspects[n_train:]
+    tr_ang, te_ang = angles[:n_train], angles[n_train:]
+    tr_obj, te_obj = objects[:n_train], objects[n_train:]
+    same_obj = cfg["protocol"]["memory"] == "same_object"
+    allowed = (te_obj[:, None] == tr_obj[None, :]) if same_obj else np.ones((len(test), n_train), bool)
+    chunk = int(cfg["protocol"]["match_chunk"])
+
+    lk = cfg["likelihood"]
+    forms = list(lk["forms"])
+    bad = [f for f in forms if f not in _FORMS] + ([] if lk["main"] in forms else [lk["main"]])
+    if bad or not forms:
+        raise ValueError(f"likelihood.forms / likelihood.main: expected forms from {sorted(_FORMS)} with main among "
+                         f"them, got forms={forms!r}, main={lk['main']!r}")
+    base_params = LikelihoodParams.default(beta=lk["beta"], c_q=lk["c_q"])
+    paper = {"beta": float(lk["beta"]), "c_q": float(lk["c_q"])}
+    scorers = {  # form -> (score_fn(params, one observation, memory) -> (A,), paper params, memory)
+        "normalized": (lambda p, o, b: log_likelihood(o, b, base_params.replace(beta=p["beta"], c_q=p["c_q"])),
+                       dict(paper), bank),
+        "kernel": (lambda p, o, m: kernel_scores_one(o, m[0], m[1], p["beta"], p["c_q"], p["w_q"]),
+                   {**paper, "w_q": float(lk["w_q"])}, memory_descriptors(aspects[:n_train])),
+    }
+    scores, fitted_all = {}, {}
+    for form in forms:
+        score_fn, init, memory = scorers[form]
+        t0 = time.perf_counter()
+        scores[_method_name(form, False)] = _score_all(score_fn, init, obs, memory, chunk)
+        timings[f"matching_total_{form}_s"] = time.perf_counter() - t0
+        timings[f"matching_per_frame_{form}_s"] = _time_matching(score_fn, init, obs[0], memory)
+    timings["matching_per_frame_s"] = timings[f"matching_per_frame_{lk['main']}_s"]
+    timings["memory_aspects"] = n_train
+
+    if cfg["fit"]["enabled"]:
+        fit = cfg["fit"]
+        qidx, tgt, allow_q = heldout_training_split(videos[:n_train], tr_obj, tr_ang, same_obj)
+        queries = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[aspects[i] for i in qidx])
+        for form in forms:
+            score_fn, init, memory = scorers[form]
+            t0 = time.perf_counter()
+            values, history = fit_positive_params(
+                score_fn, init, queries, memory, tgt, allow_q, ranges=_FIT_RANGES, steps=int(fit["steps"]),
+                learning_rate=float(fit["learning_rate"]), batch=int(fit["batch"]),
+                seed=int(fit["seed"]) + int(cfg["seed"]))
+            timings[f"fit_{form}_s"] = time.perf_counter() - t0
+            fitted_all[form] = {**values, "loss_first": history["loss"][0] if history["loss"] else None,
+                                "loss_last_5_mean": float(np.mean(history["loss"][-5:])) if history["loss"] else None,
+                                "steps": int(fit["steps"]), "n_queries": int(len(qidx)), "history": history}
+            scores[_method_name(form, True)] = _score_all(score_fn, values, obs, memory, chunk)
+
+    t0 = time.perf_counter()
+    bl = cfg["baselines"]
+    if bl["global_cnn"]:
+        desc = global_descriptors(params, prepared, arch=fc["arch"], include_fc7=bool(bl["fc7"]))
+        for name, d in desc.items():
+            scores[f"global {name} NN (cosine)"] = d[n_train:] @ d[:n_train].T
+    if bl["depth"]:
+        dd = depth_descriptors(prepared, int(bl["depth_size_px"]))
+        dist = np.linalg.norm(dd[n_train:, None, :] - dd[None, :n_train, :], axis=-1)
+        scores["depth-only NN (L2)"] = -dist
+    timings["baselines_s"] = time.perf_counter() - t0
+
+    methods, rows, per_method_idx = {}, [], {}
+    for name, s in scores.items():
+        idx, est = protocol.map_estimates(s, tr_ang, allowed)
+        err = protocol.angular_error_deg(est, te_ang)
+        summ = protocol.summarize_errors(err, te_obj)
+        summ["instance_accuracy"] = float(np.mean(tr_obj[idx] == te_obj))
+        methods[name] = summ
+        per_method_idx[name] = idx
+        for t in range(len(test)):
+            rows.append([name, test[t].name, te_obj[t], f"{te_ang[t]:.3f}", f"{est[t]:.3f}", f"{err[t]:.3f}",
+                         train[idx[t]].name, tr_obj[idx[t]]])
+    chance = protocol.chance_errors(te_ang, te_obj, tr_ang, tr_obj, seed=int(cfg["seed"]), draws=int(bl["chance_draws"]))
+    methods["chance (random same-object aspect)"] = protocol.summarize_errors(chance, te_obj)
+
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(["method", "frame", "object", "true_angle_deg", "estimated_angle_deg", "error_deg",
+                     "map_aspect", "map_object"])
+    writer.writerows(rows)
+    atomic_write_text(out_dir / "results.csv", buf.getvalue())
+
+    main = _method_name(lk["main"], False)
+    examples = []
+    n_ex = int(cfg["output"]["n_match_examples"])
+    for t in np.linspace(0, len(test) - 1, num=min(n_ex, len(test))).astype(int):
+        m = int(per_method_idx[main][t])
+        ho, hm = feats[n_train + t], feats[m]
+        examples.append({
+            "obs_rgb": prepared[n_train + t].rgb, "obs_uv": ho.uv, "obs_level": ho.level, "obs_valid": ho.valid,
+            "obs_title": f"{test[t].name}: {te_ang[t]:.0f}°",
+            "mem_rgb": prepared[m].rgb, "mem_uv": hm.uv, "mem_level": hm.level, "mem_valid": hm.valid,
+            "mem_title": f"{train[m].name}: {tr_ang[m]:.0f}° (err {protocol.angular_error_deg(tr_ang[m], te_ang[t]):.0f}°)"})
+    pictures = {"methods": plot_methods(methods, out_dir / "methods.png", dataset_label=dataset_label),
+                "matches": plot_matches(examples, out_dir / "matches.png")}
+    timings["total_s"] = time.perf_counter() - t_start
+
+    parts = []
+    for form in forms:
+        m = methods[_method_name(form, False)]
+        txt = f"{_FORMS[form]} {m['median_deg']:.1f}° / {m['mean_deg']:.1f}°"
+        if form in fitted_all:
+            mf = methods[_method_name(form, True)]
+            txt += f" (fitted: {mf['median_deg']:.1f}° / {mf['mean_deg']:.1f}°)"
+        parts.append(txt)
+    headline = (f"pose estimation ({dataset_label}, {len(test)} test frames), median / mean error: "
+                + "; ".join(parts) + "; paper on real data 16.3° / 38.1°")
+    summary = {
+        "headline": headline,
+        "dataset": {"label": dataset_label, "source": cfg["data"]["source"], "n_memory": n_train,
+                    "n_test": len(test), "objects": sorted(set(objects.tolist())), "focal_px": focal,
+                    "near_symmetric": [o["object_id"] for o in (manifest or {}).get("objects", [])
+                                       if o.get("near_symmetric")]},
+        "weights": identity,
+        "protocol": {"memory": cfg["protocol"]["memory"], "train_videos": list(protocol.TRAIN_VIDEOS),
+                     "test_videos": list(protocol.TEST_VIDEOS), "n_per_layer": list(fc["n_per_layer"]),
+                     "location_descriptor": False},
+        "methods": methods,
+        "paper_table_i": {k: {"median_deg": v[0], "mean_deg": v[1]} for k, v in PAPER_TABLE_I.items()},
+        "paper_note": "Table I numbers were measured by the paper's authors on the REAL Washington RGB-D dataset "
+                      "with trained CaffeNet weights; they are listed for reference, not as a like-for-like comparison.",
+        "likelihood": {"paper": {**paper, "w_q": float(lk["w_q"])}, "main": lk["main"], "fitted": fitted_all,
+                       "fit_note": "fitted on training views only (30° queries vs 60° memory and back); "
+                                   "no test frame used"},
+        "timings": timings,
+        "device": jax.devices()[0].platform,
+        "pictures": pictures,
+        "config": cfg,
+    }
+    atomic_write_json(out_dir / "summary.json", summary)
+    return summary

@@ -1,0 +1,186 @@
+"""Pose estimation protocol (ICRA'17 §IV-A): hand-made cases, wrap-around, the quick config end to end."""
+
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from atgjax.studies import pose_protocol as protocol
+from atgjax.utils.config import load_config
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_angular_error_wraps():
+    # 359° vs 1° is 2°; 180° apart is the maximum; negative and > 360 inputs wrap too.
+    np.testing.assert_allclose(protocol.angular_error_deg([359.0, 1.0, 0.0, 90.0, -10.0, 725.0],
+                                                          [1.0, 359.0, 180.0, 270.0, 10.0, 0.0]),
+                               [2.0, 2.0, 180.0, 180.0, 20.0, 5.0])
+    e = protocol.angular_error_deg(np.linspace(-720, 720, 97), 33.0)
+    assert e.min() >= 0 and e.max() <= 180
+
+
+def test_map_estimates_and_summary_hand_made():
+    # Memory: 4 aspects at 0°, 90°, 180°, 270° (objects a, a, b, b). Three observations:
+    #   t0 (object a, true 10°) scores best on aspect 0 -> 0°, error 10°;
+    #   t1 (object a, true 350°) scores best on aspect 3 (object b!) -> 270°, error 80°;
+    #      restricted to object a's aspects the best is aspect 0 -> 0°, error 10°;
+    #   t2 (object b, true 200°) ties aspects 2 and 3 -> lowest index 2 -> 180°, error 20°.
+    angles = np.array([0.0, 90.0, 180.0, 270.0])
+    mem_obj = np.array(["a", "a", "b", "b"])
+    scores = np.array([[5.0, 1.0, 0.0, -1.0], [2.0, -np.inf, 0.0, 3.0], [0.0, 0.0, 4.0, 4.0]])
+    true = np.array([10.0, 350.0, 200.0])
+    obj = np.array(["a", "a", "b"])
+    idx, est = protocol.map_estimates(scores, angles)
+    np.testing.assert_array_equal(idx, [0, 3, 2])
+    err = protocol.angular_error_deg(est, true)
+    np.testing.assert_allclose(err, [10.0, 80.0, 20.0])
+    s = protocol.summarize_errors(err, obj)
+    assert s["median_deg"] == 20.0 and s["mean_deg"] == pytest.approx(110.0 / 3)
+    assert s["per_object"]["a"] == {"median_deg": 45.0, "mean_deg": 45.0, "n": 2}
+    assert s["per_object"]["b"]["n"] == 1 and s["per_object"]["b"]["median_deg"] == 20.0
+    idx2, est2 = protocol.map_estimates(scores, angles, obj[:, None] == mem_obj[None, :])
+    np.testing.assert_array_equal(idx2, [0, 0, 2])
+    np.testing.assert_allclose(protocol.angular_error_deg(est2, true), [10.0, 10.0, 20.0])
+
+
+def test_split_targets_and_chance():
+    from atgjax.data.washington import FrameRecord
+
+    def rec(video, frame):
+        return FrameRecord("mug", 1, video, frame, 0.0, {"pose": Path("x")})
+
+    records = [rec(1, 1), rec(2, 1), rec(4, 1), rec(3, 1), rec(2, 6)]
+    train, test = protocol.split_train_test(records)
+    assert [r.video for r in train] == [1, 4] and [r.frame for r in test] == [1, 6]
+    with pytest.raises(ValueError, match="unlabelled|turntable angle"):
+        protocol.split_train_test([FrameRecord("mug", 1, 1, 1, 0.0, {})])
+    with pytest.raises(ValueError, match="test"):
+        protocol.split_train_test([rec(1, 1)])
+    # nearest same-object memory angle, across the 0/360 seam: 355° -> 2° (7° away) beats 340°.
+    t = protocol.nearest_memory_targets([355.0, 100.0], ["a", "b"], [340.0, 2.0, 100.0], ["a", "a", "a"])
+    np.testing.assert_array_equal(t, [1, -1])
+    # chance over a memory of uniformly spaced angles of the same object: the mean error of a random pick
+    # against 0° over {0, 90, 180, 270} is (0 + 90 + 180 + 90) / 4 = 90.
+    c = protocol.chance_errors([0.0], ["a"], [0.0, 90.0, 180.0, 270.0], ["a"] * 4, seed=0, draws=4000)
+    assert c[0] == pytest.approx(90.0, abs=4.0)
+
+
+def test_heldout_training_split():
+    from atgjax.studies.pose_fit import heldout_training_split
+
+    video = np.array([1, 1, 4, 4, 4])
+    obj = np.array(["a", "a", "a", "a", "b"])
+    ang = np.array([0.0, 180.0, 170.0, 5.0, 0.0])
+    q, tgt, allowed = heldout_training_split(video, obj, ang, same_object_only=False)
+    # every frame is a query; its target is the same object's nearest angle at the OTHER elevation;
+    # "b" has no video-1 frame, so query 4 is dropped.
+    np.testing.assert_array_equal(q, [0, 1, 2, 3])
+    np.testing.assert_array_equal(tgt, [3, 2, 1, 0])
+    assert not allowed[0, 0] and not allowed[0, 1] and allowed[0, 4]
+    _, _, allowed_same = heldout_training_split(video, obj, ang, same_object_only=True)
+    assert not allowed_same[0, 4] and allowed_same[0, 2]
+
+
+def fake_features(params, rgb, depth, mask, camera, n_per_layer=(3, 3, 0), arch="caffenet"):
+    """A stand-in for hierarchical_features (same signature and output type): the top-N5 masked conv5
+    channels at their argmax, plus N4 synthetic children per conv5 feature, located in 3-D through depth."""
+    from atgjax.geometry.camera import depth_to_points
+    from atgjax.vision import conv_activations, preprocess
+    from atgjax.vision.features_types import HierarchicalFeatures
+
+    n5, n4, _ = n_per_layer
+    c5 = conv_activations(params, preprocess(rgb[None], arch), arch, mask=mask[None])["conv5"][0]
+    h, w, _ = c5.shape
+    score = jnp.sum(jnp.log1p(c5), axis=(0, 1))
+    top = jnp.argsort(-score)[:n5]
+    flat = c5.reshape(h * w, -1)[:, top]
+    pos = jnp.argmax(flat, axis=0)
+    resp = jnp.max(flat, axis=0)
+    uv = jnp.stack([(pos % w + 0.5) * rgb.shape[1] / w, (pos // w + 0.5) * rgb.shape[0] / h], axis=-1)
+    ids = [jnp.stack([top, -jnp.ones_like(top), -jnp.ones_like(top)], -1)]
+    uvs, resps, levels = [uv], [resp], [jnp.full((n5,), 5)]
+    for k in range(n4):
+        ids.append(jnp.stack([top, (top * 7 + k) % 384, -jnp.ones_like(top)], -1))
+        uvs.append(jnp.clip(uv + jnp.asarray([2.0 * k - n4, 3.0 - k], jnp.float32)[None, :], 0.5, rgb.shape[0] - 0.5))
+        resps.append(resp / (k + 2.0))
+        levels.append(jnp.full((n5,), 4))
+    uv = jnp.concatenate(uvs)
+    points, ok = depth_to_points(depth, camera)
+    ij = jnp.floor(uv).astype(jnp.int32)
+    xyz = points[ij[:, 1], ij[:, 0]]
+    resp = jnp.concatenate(resps)
+    return HierarchicalFeatures(ids=jnp.concatenate(ids).astype(jnp.int32), level=jnp.concatenate(levels).astype(jnp.int32),
+                                response=resp, uv=uv, xyz=xyz, valid=(resp > 0) & ok[ij[:, 1], ij[:, 0]])
+
+
+def _feature_fn():
+    try:
+        from atgjax.vision import hierarchical_features  # noqa: F401
+        return None  # the real one
+    except ImportError:
+        return fake_features
+
+
+@pytest.fixture(scope="module")
+def quick_runs(tmp_path_factory):
+    from atgjax.studies.pose_estimation import run_from_config
+
+    cfg = load_config(REPO / "configs" / "pose_estimation_quick.yaml")
+    data_root = tmp_path_factory.mktemp("pose_data")
+    cfg["data"]["root"] = str(data_root)
+    # a little smaller than the quick config: 6 labelled frames per elevation (60° apart)
+    cfg["data"]["turntable"].update(frames_per_turn=36, label_every=6)
+    out1, out2 = tmp_path_factory.mktemp("pose1"), tmp_path_factory.mktemp("pose2")
+    s1 = run_from_config(cfg, out1, feature_fn=_feature_fn())
+    s2 = run_from_config(cfg, out2, feature_fn=_feature_fn())
+    return (s1, out1), (s2, out2)
+
+
+def test_quick_config_end_to_end(quick_runs):
+    (s, out), _ = quick_runs
+    for name in ("results.csv", "summary.json", "methods.png", "matches.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert s["dataset"]["n_memory"] == 2 * 2 * 6 and s["dataset"]["n_test"] == 2 * 6
+    methods = s["methods"]
+    for name in ("hier. CNN, normalized GGD (paper β, C_q)", "hier. CNN, normalized GGD (fitted β, C_q)",
+                 "hier. CNN, GGD kernel (paper β, C_q)", "hier. CNN, GGD kernel (fitted β, C_q, w_q)",
+                 "global conv5_max NN (cosine)",
+                 "depth-only NN (L2)", "chance (random same-object aspect)"):
+        assert name in methods, name
+        m = methods[name]
+        assert 0.0 <= m["median_deg"] <= 180.0 and 0.0 <= m["mean_deg"] <= 180.0
+        assert set(m["per_object"]) == {"box_1", "mug_1"}
+    assert s["paper_table_i"]["hierarchical CNN (paper)"] == {"median_deg": 16.3, "mean_deg": 38.1}
+    assert "REAL Washington" in s["paper_note"]
+    assert s["timings"]["features_per_frame_s"] > 0 and s["timings"]["matching_per_frame_s"] > 0
+    for form in ("normalized", "kernel"):
+        fitted = s["likelihood"]["fitted"][form]
+        assert 0.02 <= fitted["beta"] <= 2.0 and 1e-3 <= fitted["c_q"] <= 1.0
+    assert 1e-2 <= s["likelihood"]["fitted"]["kernel"]["w_q"] <= 1e2
+    lines = (out / "results.csv").read_text().strip().splitlines()
+    assert lines[0].startswith("method,frame,object,true_angle_deg,estimated_angle_deg,error_deg,map_aspect")
+    assert len(lines) == 1 + 12 * (len(methods) - 1)  # chance has no per-frame MAP aspect
+    # each row's error equals the wrapped difference of its angles
+    for line in lines[1:]:
+        parts = line.split(",")
+        true, est, err = float(parts[-5]), float(parts[-4]), float(parts[-3])
+        assert err == pytest.approx(float(protocol.angular_error_deg(est, true)), abs=2e-3)
+
+
+def test_same_seed_same_result(quick_runs):
+    (s1, out1), (s2, out2) = quick_runs
+    assert (out1 / "results.csv").read_text() == (out2 / "results.csv").read_text()
+    strip = lambda s: {k: v for k, v in s.items() if k not in ("timings", "pictures", "headline")}  # noqa: E731
+    assert strip(s1)["methods"] == strip(s2)["methods"]
+    assert s1["likelihood"] == s2["likelihood"]
+
+
+def test_bad_config_keys():
+    from atgjax.studies.pose_estimation import run_from_config
+
+    with pytest.raises(KeyError, match="no_such_knob"):
+        run_from_config({"experiment": "pose_estimation", "no_such_knob": 1}, "/tmp/unused")
+    with pytest.raises(ValueError, match="protocol.memory"):
+        run_from_config({"protocol": {"memory": "nearest"}}, "/tmp/unused")
