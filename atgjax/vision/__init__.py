@@ -60,3 +60,7 @@ __all__ = [
 ]
 
 # --- hierarchical features (engineer B) ---
+from atgjax.vision.guided import guided_backprop_window, guided_relu, layer_window_vjp  # noqa: E402
+from atgjax.vision.hierarchical import hierarchical_features, num_features  # noqa: E402
+
+__all__ += ["guided_backprop_window", "guided_relu", "hierarchical_features", "layer_window_vjp", "num_features"]

@@ -1,0 +1,231 @@
+"""Hierarchical CNN features: masked forward, per-layer backward trace, guided-backprop 3-D localization.
+
+ICRA'17 (paper 001) §III-A, localized as in ICRA'18 (paper 000) §III-A2. Readings of the prose, made exact:
+
+1. Masked forward: each conv layer's post-ReLU response is multiplied by the cluster mask resized to that
+   layer's grid (`conv_activations(..., mask=...)`, area-averaged mask).
+2. conv5: the top N5 filters by S(f) = Σ_mask log(1 + a5[:, :, f]) (zero outside the mask, so the sum runs
+   over the mask). For each, the maximum unit u5 (first in row-major order on ties) with response r5 = a5(u5).
+3. "Back-propagate this max unit response" one layer down: the cotangent is r5 at u5 and 0 elsewhere, pulled
+   back through conv5 only (`jax.vjp` of `conv_layer("conv5")`, batched over the N5 units with `vmap`,
+   computed exactly on the unit's receptive-field crop). The partial derivatives of conv4 are this gradient
+   w.r.t. a4 gated by a4 > 0 (units that fire inside the mask: the gradient w.r.t. conv4's pre-activation),
+   so a chosen unit always contributes and its own trace is non-zero.
+4. conv4: the top N4 filters by Σ log(1 + max(∂, 0)); for each, the maximum partial derivative r4 at u4;
+   cotangent r4 at u4, pulled back through conv4 → conv3 partials; top N3 filters the same way (r3, u3).
+5. Every node of the tree is a feature: (f5), (f5, f4), (f5, f4, f3), K = N5 + N5·N4 + N5·N4·N3 slots in
+   breadth-first order (all conv5 features, then conv4 children grouped by parent, then conv3), ids −1 below
+   the feature's level. Its response is r of its lowest filter (the conv5 activation for conv5 features).
+6. Pixel: guided backpropagation (`guided.py`) of a unit cotangent at the feature's lowest unit (u5, u4 or
+   u3) down to the image; uv = the mean pixel centre weighted by w = Σ_colour |∂unit/∂image|.
+7. xyz: the camera-frame point of the valid-depth pixel inside `point_mask` nearest to uv.
+8. valid = response > 0, a non-zero guided gradient, and such a depth pixel exists; invalid slots are never
+   NaN (uv, xyz = 0).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import jax
+import jax.numpy as jnp
+
+from atgjax.geometry.camera import Camera, depth_to_points
+from atgjax.utils.checks import check_array
+from atgjax.vision.alexnet import CONV_LAYERS, arch_spec, conv_activations, resize_mask
+from atgjax.vision.features_types import HierarchicalFeatures
+from atgjax.vision.guided import guided_backprop_window, layer_window_vjp
+from atgjax.vision.preprocess import preprocess
+
+
+def num_features(n_per_layer: tuple[int, int, int]) -> int:
+    """K = N5 + N5·N4 + N5·N4·N3 (39 for (3, 3, 3), 180 for (30, 5, 0))."""
+    n5, n4, n3 = (int(n) for n in n_per_layer)
+    return n5 + n5 * n4 + n5 * n4 * n3
+
+
+def _argmax_2d(x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(row, col) int32 (2,) and value of the maximum of x (h, w) (first in row-major order on ties)."""
+    flat = jnp.argmax(x.reshape(-1))
+    return jnp.stack([flat // x.shape[1], flat % x.shape[1]]).astype(jnp.int32), x.reshape(-1)[flat]
+
+
+def _trace_down(params, arch, name, x_prev, gate, units_yx, channels, values, mask_out, n_keep, crop):
+    """One trace step for a batch of units of layer `name`: the top `n_keep` filters of the layer below.
+
+    Args:
+      x_prev: (h, w, C) input of layer `name` (the lower layer's masked activation); gate: same, > 0 where
+        the lower unit fires.
+      units_yx: (U, 2), channels: (U,), values: (U,) the units and their cotangent values.
+
+    Returns:
+      filters (U, n_keep) int32, units_yx (U, n_keep, 2), responses (U, n_keep) of the lower layer.
+    """
+    n_out = params[name]["b"].shape[0]
+
+    def one(yx, ch, val):
+        cot = (val * jax.nn.one_hot(ch, n_out, dtype=jnp.float32))[None, None, :]
+        start, grad = layer_window_vjp(params, arch, name, x_prev, yx, cot, mask_out, crop=crop)
+        full = jax.lax.dynamic_update_slice(jnp.zeros(x_prev.shape, jnp.float32), grad, (start[0], start[1], 0))
+        partial = jnp.where(gate > 0, full, 0.0)
+        score = jnp.sum(jnp.log1p(jnp.maximum(partial, 0.0)), axis=(0, 1))
+        _, filt = jax.lax.top_k(score, n_keep)
+        maps = jnp.moveaxis(partial[:, :, filt], -1, 0)  # (n_keep, h, w)
+        yx_k, r_k = jax.vmap(_argmax_2d)(maps)
+        return filt.astype(jnp.int32), yx_k, r_k
+
+    return jax.vmap(one)(units_yx, channels, values)
+
+
+def _localize(params, arch, inputs, masks, layer, units_yx, channels, crop):
+    """Guided-backprop mean pixel (U, 2) (u, v) and gradient mass (U,) of a batch of units of one layer."""
+
+    def one(yx, ch):
+        start, grad = guided_backprop_window(params, arch, inputs, masks, layer, yx, ch, crop=crop)
+        w = jnp.sum(jnp.abs(grad), axis=-1)  # (m_h, m_w)
+        total = jnp.sum(w)
+        rows = start[0] + jnp.arange(w.shape[0], dtype=jnp.float32) + 0.5
+        cols = start[1] + jnp.arange(w.shape[1], dtype=jnp.float32) + 0.5
+        safe = jnp.where(total > 0, total, 1.0)
+        v = jnp.sum(w * rows[:, None]) / safe
+        u = jnp.sum(w * cols[None, :]) / safe
+        return jnp.where(total > 0, jnp.stack([u, v]), 0.0), total
+
+    return jax.vmap(one)(units_yx, channels)
+
+
+def _nearest_points(uv, points, candidates):
+    """Point (K, 3) at the candidate pixel nearest to each uv (K, 2), and whether one exists (K,)."""
+    h, w = candidates.shape
+    rows = jnp.arange(h, dtype=jnp.float32) + 0.5
+    cols = jnp.arange(w, dtype=jnp.float32) + 0.5
+
+    def one(p):
+        d2 = (rows[:, None] - p[1]) ** 2 + (cols[None, :] - p[0]) ** 2
+        d2 = jnp.where(candidates, d2, jnp.inf).reshape(-1)
+        idx = jnp.argmin(d2)
+        return points.reshape(-1, 3)[idx]
+
+    exists = jnp.any(candidates)
+    xyz = jax.vmap(one)(uv)
+    return jnp.where(exists, xyz, 0.0), jnp.broadcast_to(exists, uv.shape[:1])
+
+
+def _check_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask):
+    check_array("rgb", rgb, ndim=3, dtype_kind="f")
+    if rgb.shape[-1] != 3:
+        raise ValueError(f"rgb: expected shape (H, W, 3), got {tuple(rgb.shape)}")
+    h, w = rgb.shape[:2]
+    spec = arch_spec(arch)
+    if min(h, w) < spec.min_size:
+        raise ValueError(f"rgb: {arch} needs H, W >= {spec.min_size}, got {tuple(rgb.shape)}")
+    check_array("depth", depth, shape=(h, w), dtype_kind="f")
+    check_array("mask", mask, shape=(h, w), dtype_kind="fb")
+    if point_mask is not None:
+        check_array("point_mask", point_mask, shape=(h, w), dtype_kind="fb")
+    if not isinstance(camera, Camera):
+        raise TypeError(f"camera: expected an atgjax.geometry.Camera, got {type(camera).__name__}")
+    if (camera.height, camera.width) != (h, w):
+        raise ValueError(f"camera: intrinsics are for {camera.width}x{camera.height}, the image is {w}x{h}")
+    if len(n_per_layer) != 3 or any(int(n) < 0 for n in n_per_layer) or int(n_per_layer[0]) < 1:
+        raise ValueError(f"n_per_layer: expected (N5 >= 1, N4 >= 0, N3 >= 0), got {n_per_layer!r}")
+    if int(n_per_layer[1]) == 0 and int(n_per_layer[2]) > 0:
+        raise ValueError(f"n_per_layer: a conv3 level needs a conv4 level, got {n_per_layer!r}")
+
+
+def hierarchical_features(
+    params: Mapping,
+    rgb: jax.Array,
+    depth: jax.Array,
+    mask: jax.Array,
+    camera: Camera,
+    n_per_layer: tuple[int, int, int] = (3, 3, 3),
+    arch: str = "caffenet",
+    *,
+    point_mask: jax.Array | None = None,
+    crop: bool = True,
+) -> HierarchicalFeatures:
+    """Hierarchical CNN features of one masked RGB-D view (ICRA'17 §III-A; readings in the module docstring).
+
+    Unbatched; jit- and vmap-able (vmap over images, or over the cluster masks of one image). `n_per_layer`,
+    `arch` and `crop` are static.
+
+    Args:
+      params: AlexNet parameters (conv1..conv5).
+      rgb: (H, W, 3) float RGB in [0, 1], fed at its own resolution (H, W >= the arch's minimum).
+      depth: (H, W) metres along the optical axis, 0/NaN missing.
+      mask: (H, W) cluster mask in [0, 1] (dilated, e.g. `atgjax.geometry.cluster_masks`).
+      camera: intrinsics of the view, (height, width) == (H, W).
+      n_per_layer: (N5, N4, N3); N3 = 0 drops the conv3 level, N4 = N3 = 0 keeps conv5 only.
+      arch: "caffenet" or "torchvision".
+      point_mask: (H, W) pixels whose depth may localize a feature (default mask > 0.5); pass the undilated
+        cluster so features never land on the supporting plane.
+      crop: back-propagate only through each unit's receptive-field window (exact; False = whole grids).
+
+    Returns:
+      `HierarchicalFeatures` with K = N5 + N5·N4 + N5·N4·N3 slots: ids (K, 3) int32, level (K,) int32,
+      response (K,) float32, uv (K, 2) pixels (u right, v down), xyz (K, 3) camera frame metres, valid (K,).
+
+    Raises:
+      ValueError / TypeError: shapes, dtypes, camera size or n_per_layer do not fit (names the argument).
+    """
+    _check_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask)
+    n5, n4, n3 = (int(n) for n in n_per_layer)
+    mask = jnp.asarray(mask, jnp.float32)
+    x = preprocess(rgb, arch)[0]
+    acts = {k: v[0] for k, v in conv_activations(params, x[None], arch, mask=mask[None]).items()}
+    inputs = [x] + [acts[name] for name in CONV_LAYERS[:-1]]
+    masks = [resize_mask(mask[None], acts[name].shape[:2])[0] for name in CONV_LAYERS]
+
+    # conv5 level.
+    a5 = acts["conv5"]
+    score5 = jnp.sum(jnp.log1p(a5), axis=(0, 1))
+    _, f5 = jax.lax.top_k(score5, n5)
+    f5 = f5.astype(jnp.int32)
+    u5, r5 = jax.vmap(_argmax_2d)(jnp.moveaxis(a5[:, :, f5], -1, 0))  # (n5, 2), (n5,)
+
+    ids = [jnp.stack([f5, -jnp.ones_like(f5), -jnp.ones_like(f5)], -1)]
+    levels = [jnp.full((n5,), 5, jnp.int32)]
+    responses = [r5]
+    uvs, masses = [], []
+    uv, mass = _localize(params, arch, inputs, masks, 5, u5, f5, crop)
+    uvs.append(uv), masses.append(mass)
+
+    if n4 > 0:
+        f4, u4, r4 = _trace_down(params, arch, "conv5", acts["conv4"], acts["conv4"], u5, f5, r5, masks[4], n4, crop)
+        f4f, u4f, r4f = f4.reshape(-1), u4.reshape(-1, 2), r4.reshape(-1)
+        par5 = jnp.repeat(f5, n4)
+        ids.append(jnp.stack([par5, f4f, -jnp.ones_like(f4f)], -1))
+        levels.append(jnp.full((n5 * n4,), 4, jnp.int32))
+        responses.append(r4f)
+        uv, mass = _localize(params, arch, inputs, masks, 4, u4f, f4f, crop)
+        uvs.append(uv), masses.append(mass)
+        if n3 > 0:
+            f3, u3, r3 = _trace_down(params, arch, "conv4", acts["conv3"], acts["conv3"], u4f, f4f, r4f, masks[3],
+                                     n3, crop)
+            f3f, u3f, r3f = f3.reshape(-1), u3.reshape(-1, 2), r3.reshape(-1)
+            ids.append(jnp.stack([jnp.repeat(par5, n3), jnp.repeat(f4f, n3), f3f], -1))
+            levels.append(jnp.full((n5 * n4 * n3,), 3, jnp.int32))
+            responses.append(r3f)
+            uv, mass = _localize(params, arch, inputs, masks, 3, u3f, f3f, crop)
+            uvs.append(uv), masses.append(mass)
+
+    ids = jnp.concatenate(ids).astype(jnp.int32)
+    level = jnp.concatenate(levels)
+    response = jnp.concatenate(responses).astype(jnp.float32)
+    uv = jnp.concatenate(uvs).astype(jnp.float32)
+    mass = jnp.concatenate(masses)
+
+    points, depth_ok = depth_to_points(jnp.asarray(depth, jnp.float32), camera)
+    pm = (mask > 0.5) if point_mask is None else (jnp.asarray(point_mask) > 0.5)
+    xyz, has_point = _nearest_points(uv, points, depth_ok & pm)
+    valid = (response > 0) & (mass > 0) & has_point & jnp.isfinite(response)
+    response = jnp.where(jnp.isfinite(response), response, 0.0)
+    return HierarchicalFeatures(
+        ids=ids,
+        level=level,
+        response=response,
+        uv=jnp.where(valid[:, None], uv, 0.0),
+        xyz=jnp.where(valid[:, None], xyz, 0.0).astype(jnp.float32),
+        valid=valid,
+    )
