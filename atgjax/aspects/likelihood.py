@@ -1,0 +1,313 @@
+"""The generalized-Gaussian aspect likelihood p(z|x) (ICRA'17 §III-B, eqs. 1-8), vmapped over a bank.
+
+    log p(z|x) = log p(r^z|r^x) + log p(q^z|q^x) + log p(l^z|l^x) [+ log p(force) + log p(proprio)]
+
+Each term is the log of a geometric mean, i.e. the MEAN of per-value GGD log-densities
+(an empty set contributes log 1 = 0):
+
+- appearance r (eqs. 2-3): over the UNION of tuples of z and x, a missing response counted as 0,
+  GGD(r^x - r^z; alpha = max(r^x + r^z, alpha_floor)).
+- pose q (eqs. 5-6): over the pairs of features whose tuples are present (valid) in BOTH z and x; each
+  pair's xyz difference contributes its three coordinates as three descriptor values (N = 3 * pairs),
+  GGD(q^x - q^z; alpha = c_q). q is computed on the fly: with delta_i = xyz^z_i - xyz^x_i for a matched
+  tuple i, q^x - q^z over pair (i, j) equals delta_j - delta_i, so one O(K^2) masked reduction suffices.
+- location l (eqs. 7-8): over robot frames valid on both sides, GGD(l^x - l^z; alpha = c_l).
+- force (Humanoids'18 §III-A3), when valid on both sides: three coordinates, GGD(alpha = c_f), with
+  c_f = 1 N by default (our choice: about the noise of an averaged forearm load cell).
+- proprioception, per robot frame valid on both sides: three coordinates, GGD(alpha = c_p),
+  c_p = 0.1 m by default (our choice: the same scale as c_q, as both are positions in metres).
+
+GGD(y; mu=0, alpha, beta) = exp(-(|y|/alpha)^beta) / Z, Z(alpha, beta) = 2 alpha Gamma(1/beta) / beta (eq. 4).
+`alpha_floor` (default 1e-6) keeps alpha > 0 when both responses are 0.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jax.scipy.special import gammaln
+
+from atgjax.aspects.aspect import Aspect, Descriptors, describe
+
+_LOG2 = float(np.log(2.0))
+
+
+@struct.dataclass
+class LikelihoodParams:
+    """The likelihood's constants as arrays (differentiable, e.g. fitted with optax).
+
+    Attributes (all () float):
+      beta: GGD shape, 0.1 (ICRA'17 §III-B).
+      c_q: pose scale alpha, metres, 0.1 (eq. 6).
+      c_l: location scale alpha, metres, 0.1 (= c_q, eq. 8).
+      c_f: force scale alpha, newtons, 1.0 (our choice).
+      c_p: proprioception scale alpha, metres, 0.1 (our choice).
+      alpha_floor: lower bound of the appearance alpha = r^x + r^z, 1e-6 (response units).
+      log_empty: value of log p(q^z|q^x) and of log p(l^z|l^x) when their intersection is empty;
+        0 (= log 1, the empty product). Note: with beta = 0.1 every GGD log-density is about -13.5 at
+        alpha = 0.1, so with log_empty = 0 an aspect sharing NO tuple scores higher on the pose term
+        than a perfect match; a value such as -20 removes that bias.
+    """
+
+    beta: jnp.ndarray
+    c_q: jnp.ndarray
+    c_l: jnp.ndarray
+    c_f: jnp.ndarray
+    c_p: jnp.ndarray
+    alpha_floor: jnp.ndarray
+    log_empty: jnp.ndarray
+
+    @classmethod
+    def default(cls, beta=0.1, c_q=0.1, c_l=0.1, c_f=1.0, c_p=0.1, alpha_floor=1e-6,
+                log_empty=0.0) -> "LikelihoodParams":
+        """The paper's defaults (overridable); every field becomes a () float array."""
+        f = lambda v: jnp.asarray(v, jnp.result_type(float))  # noqa: E731
+        return cls(beta=f(beta), c_q=f(c_q), c_l=f(c_l), c_f=f(c_f), c_p=f(c_p), alpha_floor=f(alpha_floor),
+                   log_empty=f(log_empty))
+
+
+def ggd_log_partition(alpha, beta):
+    """log Z(alpha, beta) = log(2 alpha Gamma(1/beta) / beta) (ICRA'17 eq. 4)."""
+    return _LOG2 + jnp.log(alpha) + gammaln(1.0 / beta) - jnp.log(beta)
+
+
+def _pow_beta(a, beta):
+    """a^beta for a >= 0 with 0^beta = 0 and finite gradients everywhere (zero gradient at a = 0)."""
+    pos = a > 0
+    return jnp.where(pos, jnp.exp(beta * jnp.log(jnp.where(pos, a, 1.0))), 0.0)
+
+
+def ggd_logpdf(y, alpha, beta):
+    """log GGD(y; mu=0, alpha, beta) = -(|y|/alpha)^beta - log Z(alpha, beta) (ICRA'17 eq. 4)."""
+    return -_pow_beta(jnp.abs(y) / alpha, beta) - ggd_log_partition(alpha, beta)
+
+
+def _mean_or_zero(total, n, empty=0.0):
+    """Mean of log terms; an empty set contributes `empty` (default log 1 = 0)."""
+    return jnp.where(n > 0, total / jnp.maximum(n, 1), empty)
+
+
+def _match(zk, valid_z, xk, xfeat):
+    """Tuple matching with static shapes through the (Kz, Kx) id-equality matrix of each slot.
+
+    Returns (matched (Kz, C) bool, x_at_z (Kz, 4, C): the aspect's [r, x, y, z] of the feature with the
+    same tuple as observed feature i, 0 if none). Tuples are unique per aspect, so at most one term of
+    each sum is non-zero (the sum is exact). One reduction over Kx; on the GPU XLA fuses its
+    (Kz, Kx, 4, C) input (never materialized); on the CPU it is materialized, hence the chunking in
+    `_log_likelihood_jit`.
+    """
+    eq = (zk[:, None, None] == xk[None, :, :]) & valid_z[:, None, None]  # (Kz, Kx, C)
+    return jnp.any(eq, axis=1), jnp.sum(jnp.where(eq[:, :, None, :], xfeat[None], 0.0), axis=1)
+
+
+def _bank_log_likelihood(z: Descriptors, x: Descriptors, p: LikelihoodParams):
+    """log p(z|x) of one observation z against C aspects x stored bank-last; returns (C,).
+
+    Args:
+      z: unbatched `Descriptors` (keys (Kz,), feat (Kz, 4), location (F,), force (3,), proprio (P, 3)).
+      x: `Descriptors` with the bank axis LAST (keys (Kx, C), feat (Kx, 4, C), location (F, C),
+        force (3, C), proprio (P, 3, C), ...). Kz and Kx may differ.
+      p: `LikelihoodParams`.
+
+    Why bank-last and written batched (not vmapped): every operation below is elementwise over a
+    contiguous (..., C) axis, so XLA fuses it into a few vectorized loops on the CPU and coalesced
+    kernels on the GPU; the tuple matching and the pairs are unrolled static loops, never gathers.
+    """
+    dt = x.feat.dtype
+    beta = p.beta.astype(dt)
+    log_z_unit = _LOG2 + gammaln(1.0 / beta) - jnp.log(beta)  # log Z(alpha, beta) - log alpha
+    floor = p.alpha_floor.astype(dt)
+    zk = z.keys
+    valid_z = zk >= 0
+    zfeat = z.feat.astype(dt)
+    n_obs_feat, n_asp_feat = zk.shape[0], x.keys.shape[0]
+
+    # Tuple matching with static shapes: for each aspect feature j, compare its key with every observed
+    # key (a column of the (Kz, Kx) id-equality matrix) and accumulate the matched aspect values per
+    # observed feature. Tuples are unique per aspect, so at most one term of each sum is non-zero.
+    matched, x_at_z = _match(zk, valid_z, x.keys, x.feat)
+    n_z = jnp.sum(valid_z)
+    n_x = jnp.sum(x.keys >= 0, axis=0)
+    n_m = jnp.sum(matched, axis=0)
+
+    # Appearance over the union (eqs. 2-3): every observed feature (a missing r^x counts as 0), plus the
+    # aspect-only features = all aspect features minus the matched ones.
+    rz = zfeat[:, 0][:, None]
+    rx_m = x_at_z[:, 0, :]
+    alpha_zx = jnp.maximum(rx_m + rz, floor)
+    t_obs = -_pow_beta(jnp.abs(rx_m - rz) / alpha_zx, beta) - jnp.log(alpha_zx)
+    rx = x.feat[:, 0, :]
+    alpha_x = jnp.maximum(rx, floor)
+    t_x = -_pow_beta(jnp.abs(rx) / alpha_x, beta) - jnp.log(alpha_x)
+    alpha_xm = jnp.maximum(rx_m, floor)
+    t_xm = -_pow_beta(jnp.abs(rx_m) / alpha_xm, beta) - jnp.log(alpha_xm)
+    n_r = n_z + n_x - n_m
+    sum_r = (jnp.sum(jnp.where(valid_z[:, None], t_obs, 0.0), axis=0)
+             + jnp.sum(jnp.where(x.keys >= 0, t_x, 0.0), axis=0)
+             - jnp.sum(jnp.where(matched, t_xm, 0.0), axis=0) - n_r * log_z_unit)
+    log_r = _mean_or_zero(sum_r, n_r)
+
+    # Pose over pairs of matched tuples (eqs. 5-6): q^x - q^z over (i, j) equals delta_j - delta_i.
+    # Unordered pairs by circular shifts: {i, (i + s) mod K} for s = 1..floor(K/2) lists every pair once
+    # (twice for s = K/2 when K is even, weighted 1/2): K(K-1)/2 pair terms, all elementwise.
+    delta = jnp.where(matched[:, None, :], zfeat[:, 1:, None] - x_at_z[:, 1:, :], 0.0)  # (Kz, 3, C)
+    c_q = p.c_q.astype(dt)
+    acc = jnp.zeros_like(delta)
+    for shift in range(1, n_obs_feat // 2 + 1):
+        weight = 0.5 if 2 * shift == n_obs_feat else 1.0
+        both = matched & jnp.roll(matched, -shift, axis=0)
+        term = _pow_beta(jnp.abs(delta - jnp.roll(delta, -shift, axis=0)) / c_q, beta)
+        acc = acc + weight * jnp.where(both[:, None, :], term, 0.0)
+    s_q = jnp.sum(acc, axis=(0, 1))
+    n_q = 3 * (n_m * (n_m - 1) // 2)
+    log_q = _mean_or_zero(-s_q - n_q * (log_z_unit + jnp.log(c_q)), n_q, p.log_empty.astype(dt))
+
+    # Location over robot frames valid on both sides (eqs. 7-8).
+    lv = z.location_valid[:, None] & x.location_valid
+    c_l = p.c_l.astype(dt)
+    dl = jnp.abs(x.location - z.location.astype(dt)[:, None]) / c_l
+    s_l = jnp.sum(jnp.where(lv, _pow_beta(dl, beta), 0.0), axis=0)
+    n_l = jnp.sum(lv, axis=0)
+    log_l = _mean_or_zero(-s_l - n_l * (log_z_unit + jnp.log(c_l)), n_l, p.log_empty.astype(dt))
+
+    # Force (3 values) and proprioception (3 per frame), same GGD model, own scales.
+    fv = z.force_valid & x.force_valid
+    c_f = p.c_f.astype(dt)
+    s_f = jnp.sum(_pow_beta(jnp.abs(x.force - z.force.astype(dt)[:, None]) / c_f, beta), axis=0)
+    log_f = jnp.where(fv, -s_f / 3.0 - (log_z_unit + jnp.log(c_f)), 0.0)
+
+    pv = z.proprio_valid[:, None] & x.proprio_valid
+    c_p = p.c_p.astype(dt)
+    dp = jnp.abs(x.proprio - z.proprio.astype(dt)[:, :, None]) / c_p
+    s_p = jnp.sum(jnp.where(pv[:, None, :], _pow_beta(dp, beta), 0.0), axis=(0, 1))
+    n_p = 3 * jnp.sum(pv, axis=0)
+    log_p = _mean_or_zero(-s_p - n_p * (log_z_unit + jnp.log(c_p)), n_p)
+
+    return log_r + log_q + log_l + log_f + log_p
+
+
+def _to_bank_last(d: Descriptors) -> Descriptors:
+    """Unbatched descriptors -> bank-last with C = 1."""
+    return jax.tree.map(lambda v: v[..., None], d)
+
+
+def _resolve_params(params):
+    return LikelihoodParams.default() if params is None else params
+
+
+# Slots per chunk on the CPU backend: bounds the materialized matching intermediate (24 KB per slot at
+# K = 39) and keeps it in cache. Other backends evaluate the whole bank in one pass.
+CPU_CHUNK = 512
+
+
+def _chunked_over_bank(fn, slots: Descriptors, chunk: int):
+    """fn(slots) -> (C,), evaluated over static chunks of the bank-last axis in a `fori_loop`."""
+    capacity = slots.keys.shape[-1]
+    n_full = capacity // chunk
+    if n_full <= 1:
+        return fn(slots)
+    take = lambda start, size: jax.tree.map(  # noqa: E731
+        lambda v: jax.lax.dynamic_slice_in_dim(v, start, size, axis=v.ndim - 1), slots)
+
+    def body(i, out):
+        return jax.lax.dynamic_update_slice_in_dim(out, fn(take(i * chunk, chunk)), i * chunk, axis=0)
+
+    out = jnp.zeros((capacity,), slots.feat.dtype)
+    out = jax.lax.fori_loop(0, n_full, body, out)
+    rest = capacity - n_full * chunk
+    if rest:
+        out = out.at[n_full * chunk:].set(fn(take(n_full * chunk, rest)))
+    return out
+
+
+@jax.jit
+def _log_likelihood_jit(obs: Aspect, slots: Descriptors, slot_valid, params):
+    params = _resolve_params(params)
+    chunk = CPU_CHUNK if jax.default_backend() == "cpu" else slot_valid.shape[0]
+
+    def one(o):
+        z = describe(o)
+        ll = _chunked_over_bank(lambda x: _bank_log_likelihood(z, x, params), slots, chunk)
+        return jnp.where(slot_valid, ll, -jnp.inf)
+
+    if obs.ids.ndim == 3:  # several observations: sequential on the CPU (bounded memory), batched elsewhere
+        return jax.lax.map(one, obs) if jax.default_backend() == "cpu" else jax.vmap(one)(obs)
+    return one(obs)
+
+
+def _check_obs_against(obs, n_frames, n_proprio, name="obs"):
+    if not isinstance(obs, Aspect):
+        raise TypeError(f"{name}: expected an Aspect, got {type(obs).__name__}")
+    if obs.ids.ndim not in (2, 3) or obs.ids.shape[-1] != 3:
+        raise ValueError(f"{name}.ids: expected shape (K, 3) or (B, K, 3), got {tuple(obs.ids.shape)}")
+    if obs.frames_xyz.shape[-2] != n_frames:
+        raise ValueError(f"{name}.frames_xyz: has {obs.frames_xyz.shape[-2]} robot frames, the bank has {n_frames}")
+    if obs.proprio.shape[-2] != n_proprio:
+        raise ValueError(f"{name}.proprio: has {obs.proprio.shape[-2]} frames, the bank has {n_proprio}")
+
+
+def log_likelihood(obs: Aspect, bank, params: LikelihoodParams | None = None):
+    """log p(z|x) of an observation against every slot of an `AspectBank` (ICRA'17 eqs. 1-8).
+
+    Args:
+      obs: an `Aspect` (K, ...) or a stack of B aspects (B, K, ...), e.g. one per cluster. K may differ
+        from the bank's; the number of robot frames F and proprio frames P must match the bank's.
+      bank: `AspectBank` of capacity C.
+      params: `LikelihoodParams` (default: the paper's constants).
+
+    Returns:
+      (C,) (or (B, C)) float log-likelihood; -inf for empty slots.
+
+    Raises:
+      TypeError / ValueError naming the argument for a non-Aspect `obs`, wrong ranks, or F/P mismatch.
+    """
+    from atgjax.aspects.bank import AspectBank
+
+    if not isinstance(bank, AspectBank):
+        raise TypeError(f"bank: expected an AspectBank, got {type(bank).__name__}")
+    _check_obs_against(obs, bank.num_frames, bank.num_proprio)
+    if params is not None and not isinstance(params, LikelihoodParams):
+        raise TypeError(f"params: expected LikelihoodParams or None, got {type(params).__name__}")
+    return _log_likelihood_jit(obs, bank.slots, bank.valid, params)
+
+
+@jax.jit
+def _similarity_jit(a: Aspect, b: Aspect, params):
+    return _bank_log_likelihood(describe(a), _to_bank_last(describe(b)), _resolve_params(params))[0]
+
+
+def aspect_similarity(a: Aspect, b: Aspect, params: LikelihoodParams | None = None):
+    """Aspect-to-aspect similarity: log p(a|b) under the likelihood model (Humanoids'18 §III-D).
+
+    The model is symmetric in a and b (union/intersection, alpha = r^a + r^b and |differences|), so
+    this is a symmetric log-similarity. Takes two unbatched aspects with equal F and P.
+
+    Returns:
+      () float.
+    """
+    if not isinstance(a, Aspect) or a.ids.ndim != 2:
+        raise TypeError("a: expected an unbatched Aspect")
+    _check_obs_against(b, a.num_frames, a.num_proprio, name="b")
+    if b.ids.ndim != 2:
+        raise ValueError(f"b.ids: expected shape (K, 3), got {tuple(b.ids.shape)}")
+    return _similarity_jit(a, b, params)
+
+
+@jax.jit
+def _similarity_matrix_jit(sa, va, sb, vb, params):
+    params = _resolve_params(params)
+    # rows: each slot of bank a as the observation (bank-last axis -> vmapped), columns: bank b.
+    out = jax.vmap(_bank_log_likelihood, in_axes=(-1, None, None))(sa, sb, params)
+    return jnp.where(va[:, None] & vb[None, :], out, -jnp.inf)
+
+
+def similarity_matrix(bank_a, bank_b, params: LikelihoodParams | None = None):
+    """(Ca, Cb) log-similarity between every slot of two banks (-inf where either slot is empty).
+
+    Used to find equivalent aspect nodes across ATGs (Humanoids'18 §III-D).
+    """
+    if bank_a.num_frames != bank_b.num_frames or bank_a.num_proprio != bank_b.num_proprio:
+        raise ValueError("bank_b: robot frame / proprio counts differ from bank_a's")
+    return _similarity_matrix_jit(bank_a.slots, bank_a.valid, bank_b.slots, bank_b.valid, params)

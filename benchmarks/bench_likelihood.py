@@ -1,0 +1,204 @@
+"""`atgjax bench likelihood`: log p(z|x) of one 39-feature observation against n aspects.
+
+Ours (jitted, vmapped over an `AspectBank`) beside a vectorized NumPy reference (chunked over aspects)
+and, for n <= 10^3, a plain Python loop over dicts keyed by tuples; same process, same device.
+Sizes n = 31, 10^3, 10^4, 10^5 (quick: 31, 10^3, 10^4; NumPy at 10^5 only in the full run).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from itertools import combinations
+
+import numpy as np
+
+from benchmarks._common import block, case, report, time_fn
+
+N5 = N4 = N3 = 3
+K = N5 + N5 * N4 + N5 * N4 * N3  # 39
+N_FRAMES = 4  # shoulders and palms
+VOCAB = 12  # filters drawn per layer from a small vocabulary, so tuples partly overlap
+
+
+def random_trees(rng, n, invalid_frac=0.1):
+    """n hierarchical feature trees (breadth-first slot order) as NumPy arrays; metres, camera frame."""
+    ids = np.full((n, K, 3), -1, np.int32)
+    f5 = np.argsort(rng.random((n, VOCAB)), axis=1)[:, :N5]
+    f4 = np.argsort(rng.random((n, N5, VOCAB)), axis=2)[:, :, :N4]
+    f3 = np.argsort(rng.random((n, N5, N4, VOCAB)), axis=3)[:, :, :, :N3]
+    ids[:, :N5, 0] = f5
+    s = N5
+    ids[:, s:s + N5 * N4, 0] = np.repeat(f5, N4, axis=1)
+    ids[:, s:s + N5 * N4, 1] = f4.reshape(n, -1)
+    s += N5 * N4
+    ids[:, s:, 0] = np.repeat(f5, N4 * N3, axis=1)
+    ids[:, s:, 1] = np.repeat(f4.reshape(n, -1), N3, axis=1)
+    ids[:, s:, 2] = f3.reshape(n, -1)
+    centre = rng.normal(size=(n, 1, 3)) * 0.1 + np.array([0.0, 0.0, -0.8])
+    xyz = centre + rng.normal(size=(n, K, 3)) * 0.05
+    response = rng.gamma(2.0, 1.0, size=(n, K))
+    valid = rng.random((n, K)) >= invalid_frac
+    valid[:, 0] = True
+    frames = rng.normal(size=(n, N_FRAMES, 3)) * 0.3
+    force = rng.normal(size=(n, 3)) * 5.0
+    force_valid = rng.random(n) < 0.5
+    return dict(ids=ids, response=response.astype(np.float32), xyz=xyz.astype(np.float32), valid=valid,
+                frames=frames.astype(np.float32), force=force.astype(np.float32), force_valid=force_valid)
+
+
+def stacked_aspect(d):
+    """The NumPy dict as a stacked `Aspect` (centroid = mean valid xyz)."""
+    from atgjax.aspects import Aspect, level_from_ids
+
+    n = d["ids"].shape[0]
+    v = d["valid"]
+    xyz = np.where(v[..., None], d["xyz"], 0.0).astype(np.float32)
+    resp = np.where(v, d["response"], 0.0).astype(np.float32)
+    centroid = (xyz.sum(1) / np.maximum(v.sum(1), 1)[:, None]).astype(np.float32)
+    return Aspect(ids=d["ids"], level=np.asarray(level_from_ids(d["ids"])), response=resp, xyz=xyz, valid=v,
+                  centroid=centroid, frames_xyz=d["frames"], frames_valid=np.ones((n, N_FRAMES), bool),
+                  force=np.where(d["force_valid"][:, None], d["force"], 0.0).astype(np.float32),
+                  force_valid=d["force_valid"], proprio=np.zeros((n, 0, 3), np.float32),
+                  proprio_valid=np.zeros((n, 0), bool))
+
+
+# ---------------------------------------------------------------- references (ICRA'17 eqs. 1-8)
+
+BETA, C_Q, C_L, C_F, EPS = 0.1, 0.1, 0.1, 1.0, 1e-6
+
+
+def _numpy_prepare(d):
+    ids = d["ids"].astype(np.int64) + 1
+    keys = np.where(d["valid"], (ids[..., 0] << 20) | (ids[..., 1] << 10) | ids[..., 2], -1)
+    v = d["valid"]
+    xyz = np.where(v[..., None], d["xyz"], 0.0)
+    resp = np.where(v, d["response"], 0.0)
+    centroid = xyz.sum(1) / np.maximum(v.sum(1), 1)[:, None]
+    loc = np.linalg.norm(d["frames"] - centroid[:, None, :], axis=-1)
+    return keys, resp, xyz, loc, np.where(d["force_valid"][:, None], d["force"], 0.0), d["force_valid"]
+
+
+def numpy_loglik(obs, bank, chunk=1024):
+    """Vectorized NumPy reference: (n,) log p(z|x); obs is a dict of one aspect (leading axis 1)."""
+    log_zu = math.log(2.0) + math.lgamma(1.0 / BETA) - math.log(BETA)
+    kz, rz, xz, lz, fz, fvz = (a[0] for a in _numpy_prepare(obs))
+    kx_all, rx_all, xx_all, lx_all, fx_all, fvx_all = _numpy_prepare(bank)
+    iu, ju = np.triu_indices(kz.shape[0], 1)
+    out = []
+    for s in range(0, kx_all.shape[0], chunk):
+        kx, rx, xx = kx_all[s:s + chunk], rx_all[s:s + chunk], xx_all[s:s + chunk]
+        eq = (kz[None, :, None] == kx[:, None, :]) & (kz[None, :, None] >= 0)  # (n, Kz, Kx)
+        m = eq.any(2)
+        rxm = np.einsum("nij,nj->ni", eq, rx)
+        xxm = np.einsum("nij,njc->nic", eq, xx)
+        vz, vx = kz >= 0, kx >= 0
+        a = np.maximum(rxm + rz[None], EPS)
+        t_obs = -(np.abs(rxm - rz[None]) / a) ** BETA - np.log(a)
+        ax = np.maximum(rx, EPS)
+        t_x = -(np.abs(rx) / ax) ** BETA - np.log(ax)
+        axm = np.maximum(rxm, EPS)
+        t_xm = -(np.abs(rxm) / axm) ** BETA - np.log(axm)
+        n_r = vz.sum() + vx.sum(1) - m.sum(1)
+        s_r = (t_obs * vz[None]).sum(1) + (t_x * vx).sum(1) - (t_xm * m).sum(1) - n_r * log_zu
+        log_r = np.where(n_r > 0, s_r / np.maximum(n_r, 1), 0.0)
+        delta = np.where(m[..., None], xz[None] - xxm, 0.0)
+        d = np.abs(delta[:, iu, :] - delta[:, ju, :]) / C_Q
+        pm = m[:, iu] & m[:, ju]
+        s_q = ((d ** BETA).sum(2) * pm).sum(1)
+        n_m = m.sum(1)
+        n_q = 3 * (n_m * (n_m - 1) // 2)
+        log_q = np.where(n_q > 0, (-s_q - n_q * (log_zu + math.log(C_Q))) / np.maximum(n_q, 1), 0.0)
+        lx = lx_all[s:s + chunk]
+        has_l = (vz.sum() > 0) & (vx.sum(1) > 0)
+        log_l = np.where(has_l, -((np.abs(lx - lz[None]) / C_L) ** BETA).mean(1) - (log_zu + math.log(C_L)), 0.0)
+        fx, fvx = fx_all[s:s + chunk], fvx_all[s:s + chunk]
+        log_f = np.where(fvx & fvz, -((np.abs(fx - fz[None]) / C_F) ** BETA).mean(1) - (log_zu + math.log(C_F)), 0.0)
+        out.append(log_r + log_q + log_l + log_f)
+    return np.concatenate(out)
+
+
+def _as_dicts(d):
+    """Per aspect: ({tuple: r}, {tuple: xyz}, [distances], force or None)."""
+    out = []
+    for i in range(d["ids"].shape[0]):
+        r, p = {}, {}
+        for k in range(K):
+            if d["valid"][i, k]:
+                t = tuple(int(v) for v in d["ids"][i, k])
+                r[t] = float(d["response"][i, k])
+                p[t] = [float(v) for v in d["xyz"][i, k]]
+        cen = [sum(p[t][c] for t in p) / len(p) for c in range(3)]
+        loc = [math.dist(cen, [float(v) for v in d["frames"][i, f]]) for f in range(N_FRAMES)]
+        force = [float(v) for v in d["force"][i]] if d["force_valid"][i] else None
+        out.append((r, p, loc, force))
+    return out
+
+
+def python_loglik(obs_dict, bank_dicts):
+    """Plain Python loop reference over dicts keyed by tuples."""
+    g = math.gamma(1.0 / BETA)
+
+    def ggd(y, a):
+        return -(abs(y) / a) ** BETA - math.log(2.0 * a * g / BETA)
+
+    rz, pz, lz, fz = obs_dict
+    out = []
+    for rx, px, lx, fx in bank_dicts:
+        union = set(rz) | set(rx)
+        terms = [ggd(rx.get(t, 0.0) - rz.get(t, 0.0), max(rx.get(t, 0.0) + rz.get(t, 0.0), EPS)) for t in union]
+        total = sum(terms) / len(terms) if terms else 0.0
+        common = [t for t in rz if t in rx]
+        pose = [ggd((px[a][c] - px[b][c]) - (pz[a][c] - pz[b][c]), C_Q)
+                for a, b in combinations(common, 2) for c in range(3)]
+        total += sum(pose) / len(pose) if pose else 0.0
+        total += sum(ggd(x - z, C_L) for x, z in zip(lx, lz)) / len(lz)
+        if fx is not None and fz is not None:
+            total += sum(ggd(x - z, C_F) for x, z in zip(fx, fz)) / 3.0
+        out.append(total)
+    return np.asarray(out)
+
+
+def main(quick: bool = False, json_out: str | None = None) -> dict:
+    import jax
+
+    from atgjax.aspects import AspectBank, log_likelihood
+
+    rng = np.random.default_rng(0)
+    sizes = [31, 1000, 10_000] if quick else [31, 1000, 10_000, 100_000]
+    obs_np = random_trees(rng, 1, invalid_frac=0.0)
+    obs_np["force_valid"][:] = True
+    obs = jax.tree.map(lambda x: jax.numpy.asarray(x[0]), stacked_aspect(obs_np))
+    cases = []
+    for n in sizes:
+        bank_np = random_trees(rng, n)
+        # make a quarter of the bank share the observation's conv5 filters (more tuple matches)
+        share = rng.random(n) < 0.25
+        bank_np["ids"][share, :, 0] = np.where(bank_np["ids"][share, :, 0] >= 0,
+                                               obs_np["ids"][0, :, 0][None, :], -1)
+        t0 = time.perf_counter()
+        bank = AspectBank.from_stacked(stacked_aspect(bank_np), n)
+        block(bank)
+        build_s = time.perf_counter() - t0
+        ours_fn = lambda: block(log_likelihood(obs, bank))  # noqa: E731
+        ours = time_fn(ours_fn, repeats=20 if n <= 10_000 else 10, warmup=3, min_time_s=0.5 if n <= 1000 else 0.0)
+        ours_val = np.asarray(log_likelihood(obs, bank), np.float64)
+        ref, err = None, None
+        if not (quick and n > 10_000):
+            ref = time_fn(lambda: numpy_loglik(obs_np, bank_np), repeats=3 if n >= 10_000 else 10, warmup=1)
+            ref_val = numpy_loglik(obs_np, bank_np)
+            err = float(np.max(np.abs(ours_val - ref_val) / np.abs(ref_val)))
+        cases.append(case("loglik_vs_numpy", n, ours, "numpy_vectorized", ref, bank_build_s=build_s,
+                          max_rel_err=err, features=K))
+        if n <= (31 if quick else 1000):
+            obs_d, bank_d = _as_dicts(obs_np)[0], _as_dicts(bank_np)
+            py = time_fn(lambda: python_loglik(obs_d, bank_d), repeats=3, warmup=1)
+            py_err = float(np.max(np.abs(ours_val - python_loglik(obs_d, bank_d)) / np.abs(ours_val)))
+            cases.append(case("loglik_vs_python_loop", n, ours, "python_loop", py, max_rel_err=py_err, features=K))
+    return report("likelihood", cases, json_out, quick=quick)
+
+
+if __name__ == "__main__":
+    import sys
+
+    main(quick="--quick" in sys.argv)
