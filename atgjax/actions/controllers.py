@@ -140,7 +140,8 @@ class PotentialController:
         """(K, 3) world positions of the controlled points at joint positions `qpos` (MJX forward kinematics)."""
         from mujoco import mjx
 
-        d = mjx.kinematics(mjx_model, data.replace(qpos=qpos))
+        with jax.numpy_rank_promotion("allow"):  # MJX internals broadcast implicitly
+            d = mjx.kinematics(mjx_model, data.replace(qpos=qpos))
         ids = np.array(self.site_ids)
         return d.site_xpos[ids] + jnp.einsum("kij,kj->ki", d.site_xmat[ids], offsets)
 

@@ -164,6 +164,11 @@ def render(mjx_model, data, camera, width: int, height: int, shading: Shading | 
     Returns:
       `RenderOutput` rgb (H, W, 3), depth (H, W), geom_id (H, W), body_id (H, W).
     """
+    with jax.numpy_rank_promotion("allow"):  # mjx.ray broadcasts implicitly
+        return _render(mjx_model, data, camera, width, height, shading, pixels_per_chunk)
+
+
+def _render(mjx_model, data, camera, width, height, shading, pixels_per_chunk):
     from mujoco import mjx
 
     width, height = int(width), int(height)

@@ -45,7 +45,8 @@ def step(mjx_model, worlds: Worlds, ctrl: jnp.ndarray | None = None) -> Worlds:
 
     def one(eq, d, u):
         d = d if u is None else d.replace(ctrl=u)
-        return mjx.step(mjx_model.replace(eq_data=eq), d)
+        with jax.numpy_rank_promotion("allow"):  # MJX internals broadcast implicitly
+            return mjx.step(mjx_model.replace(eq_data=eq), d)
 
     if ctrl is None:
         data = jax.vmap(lambda eq, d: one(eq, d, None))(worlds.eq_data, worlds.data)
@@ -61,6 +62,11 @@ def _record(m, d):
 
 def _world_rollout(mjx_model, eq, d, ctrl, controller, cstate, n_steps, control_every, record_every):
     """One world: returns (final data, final controller state, per-step records)."""
+    with jax.numpy_rank_promotion("allow"):  # MJX internals broadcast implicitly
+        return _world_rollout_impl(mjx_model, eq, d, ctrl, controller, cstate, n_steps, control_every, record_every)
+
+
+def _world_rollout_impl(mjx_model, eq, d, ctrl, controller, cstate, n_steps, control_every, record_every):
     from mujoco import mjx
 
     m = mjx_model.replace(eq_data=eq)

@@ -35,7 +35,8 @@ def seated_socket_target(model, data) -> jnp.ndarray:
     """(..., 3) where the socket tip is when seated: on the bolt axis at the plate top (world, metres)."""
     top = bolt_position(model, data)
     drop = DIMENSIONS["bolt_height_above_plate"]
-    return top - jnp.asarray([0.0, 0.0, drop], top.dtype)
+    down = jnp.asarray([0.0, 0.0, drop], top.dtype).reshape((1,) * (top.ndim - 1) + (3,))
+    return top - down
 
 
 def socket_error(model, data) -> jnp.ndarray:

@@ -138,6 +138,10 @@ def make_worlds(model, perturbations: Perturbation | None = None, n_worlds: int 
     base_eq = jnp.asarray(model.eq_data, jnp.float32)
 
     def one(r_xy, r_theta, b_xy):
+        with jax.numpy_rank_promotion("allow"):  # MJX internals broadcast implicitly
+            return one_impl(r_xy, r_theta, b_xy)
+
+    def one_impl(r_xy, r_theta, b_xy):
         d, eq = base, base_eq
         if grasp:
             rel_pos, rel_quat = weld_relpose(r_xy, r_theta)
