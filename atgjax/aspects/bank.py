@@ -205,18 +205,16 @@ class AspectBank:
         return _write_slot(self, jnp.asarray(index, jnp.int32), aspect, jnp.asarray(atg_id, jnp.int32),
                            jnp.asarray(node_id, jnp.int32), jnp.asarray(True))
 
-    def _replace(self, index=None, aspect=None, atg_id: int = -1, node_id: int = -1, **fields) -> "AspectBank":
-        """`bank.replace(index, aspect, atg_id, node_id)`: functional slot write (same as `set_slot`).
+    def _replace(self, *args, **fields) -> "AspectBank":
+        """`bank.replace(index, aspect, atg_id=-1, node_id=-1)`: functional slot write (as `set_slot`).
 
-        With keyword fields only (`bank.replace(valid=...)`) it behaves like `dataclasses.replace`.
+        Without positional arguments (`bank.replace(valid=...)`) it is `dataclasses.replace`.
         """
-        if index is None and aspect is None:
+        if not args:
             import dataclasses
 
             return dataclasses.replace(self, **fields)
-        if fields:
-            raise TypeError(f"replace: unexpected keyword arguments {sorted(fields)} with a slot write")
-        return self.set_slot(index, aspect, atg_id, node_id)
+        return self.set_slot(*args, **fields)
 
     def add(self, aspect: Aspect, atg_id: int = -1, node_id: int = -1) -> tuple["AspectBank", int]:
         """Write `aspect` into the first empty slot. Returns (new bank, slot index).
