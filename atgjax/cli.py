@@ -26,7 +26,7 @@ EXPERIMENTS = {
 }
 
 # Benchmark name -> file under benchmarks/ with `main(quick: bool, json_out: str | None) -> dict`.
-BENCHMARKS = ("alexnet", "features", "likelihood", "plan", "sim", "render", "sweep")
+BENCHMARKS = ("alexnet", "features", "likelihood", "plan", "sim", "render", "sweep", "pose")
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
