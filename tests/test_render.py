@@ -1,0 +1,105 @@
+"""JAX ray-cast renderer vs mujoco.Renderer, segmentation ids, a known box depth, batch == loop, intrinsics."""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import jax  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+from mujoco import mjx  # noqa: E402
+
+from atgjax import sim  # noqa: E402
+from atgjax.geometry import Camera  # noqa: E402
+
+W, H = 40, 32
+DEPTH_MEDIAN_TOL_M = 0.002  # issue #6: median |Δdepth| on object pixels
+
+
+def _egl_available():
+    try:
+        m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
+        mujoco.Renderer(m, 8, 8).close()
+        return True
+    except Exception:  # noqa: BLE001 - no OpenGL context on this machine
+        return False
+
+
+BOX_XML = """
+<mujoco>
+  <!-- a free box (MJX needs at least one DoF) over a floor slab, seen from 1 m above -->
+  <asset><material name="m" rgba="0.2 0.6 0.9 1"/></asset>
+  <worldbody>
+    <light directional="true" dir="0 0 -1"/>
+    <camera name="cam" pos="0 0 1" xyaxes="1 0 0 0 1 0" fovy="60"/>
+    <body name="boxbody" pos="0 0 0.2"><freejoint/><geom name="box" type="box" size="0.1 0.1 0.05" material="m"/></body>
+    <geom name="floor" type="box" pos="0 0 -0.01" size="2 2 0.01" rgba="0.5 0.5 0.5 1"/>
+  </worldbody>
+</mujoco>"""
+
+
+def test_known_box_depth_ids_and_intrinsics():
+    model = mujoco.MjModel.from_xml_string(BOX_XML)
+    mjx_model = mjx.put_model(model)
+    data = mjx.kinematics(mjx_model, mjx.make_data(model))
+    data = mjx.camlight(mjx_model, data)
+    out = jax.jit(lambda d: sim.render(mjx_model, d, "cam", W, H))(data)
+    # camera at z = 1 looking down; box top at z = 0.2 + 0.05 = 0.25 -> depth 0.75 m at the image centre;
+    # the floor top at z = 0 -> depth 1.0 m at the corners.
+    cy, cx = H // 2, W // 2
+    assert abs(float(out.depth[cy, cx]) - 0.75) < 1e-5
+    assert abs(float(out.depth[0, 0]) - 1.0) < 1e-5
+    assert int(out.geom_id[cy, cx]) == model.geom("box").id
+    assert int(out.body_id[cy, cx]) == model.body("boxbody").id
+    assert int(out.geom_id[0, 0]) == model.geom("floor").id and int(out.body_id[0, 0]) == 0
+    # intrinsics = Camera.from_mujoco; the box's pixel footprint follows them: |x| <= 0.1 at depth 0.75
+    ref = Camera.from_mujoco(model, "cam", W, H)
+    got = sim.camera_intrinsics(mjx_model, "cam", W, H)
+    assert np.isclose(float(got.fx), float(ref.fx)) and np.isclose(float(got.cx), float(ref.cx))
+    u = np.arange(W) + 0.5
+    inside = np.abs((u - float(ref.cx)) / float(ref.fx) * 0.75) < 0.1 - 1e-3
+    outside = np.abs((u - float(ref.cx)) / float(ref.fx) * 0.75) > 0.1 + 1e-3
+    row = np.asarray(out.geom_id[cy])
+    assert np.all(row[inside] == model.geom("box").id) and np.all(row[outside] == model.geom("floor").id)
+    # flat colour of the material, lit from straight above the box top (n·l = 1): ambient + diffuse
+    rgb = np.asarray(out.rgb[cy, cx])
+    lit = model.light_ambient[0] + model.light_diffuse[0]
+    assert np.allclose(rgb, np.clip(np.array([0.2, 0.6, 0.9]) * lit, 0, 1), atol=1e-5)
+
+
+def test_batch_equals_loop():
+    model = mujoco.MjModel.from_xml_string(BOX_XML)
+    mjx_model = mjx.put_model(model)
+    base = mjx.make_data(model)
+    datas = [base.replace(qpos=base.qpos.at[0:3].set(jax.numpy.array([dx, 0.0, 0.2]))) for dx in (0.0, 0.15)]
+    datas = [mjx.camlight(mjx_model, mjx.kinematics(mjx_model, d)) for d in datas]
+    batch = jax.tree_util.tree_map(lambda *x: jax.numpy.stack(x), *datas)
+    out = sim.render_batch(mjx_model, batch, "cam", W, H, None, 256)  # chunked path
+    single = jax.jit(lambda d: sim.render(mjx_model, d, "cam", W, H))
+    for i, d in enumerate(datas):
+        one = single(d)
+        np.testing.assert_allclose(np.asarray(out.depth[i]), np.asarray(one.depth), atol=1e-6)
+        np.testing.assert_array_equal(np.asarray(out.geom_id[i]), np.asarray(one.geom_id))
+        np.testing.assert_allclose(np.asarray(out.rgb[i]), np.asarray(one.rgb), atol=1e-6)
+    assert not np.array_equal(np.asarray(out.geom_id[0]), np.asarray(out.geom_id[1]))
+
+
+@pytest.mark.skipif(not _egl_available(), reason="mujoco.Renderer needs an OpenGL (EGL) context")
+@pytest.mark.parametrize("name", sim.SCENES)
+def test_depth_and_segmentation_match_mujoco_renderer(name):
+    model = sim.build_model(name)
+    mjx_model = mjx.put_model(model)
+    worlds = sim.make_worlds(model, n_worlds=1, mjx_model=mjx_model)
+    out = sim.render_batch(mjx_model, worlds.data, sim.HEAD_CAMERA, W, H, sim.shading_from_model(model))
+    m, d = sim.to_mujoco_data(model, worlds, 0)
+    ref = sim.render_reference(m, d, sim.HEAD_CAMERA, W, H)
+    depth = np.asarray(out.depth[0])
+    gid = np.asarray(out.geom_id[0])
+    table = model.geom("table").id
+    objects = (ref["geom_id"] >= 0) & (ref["geom_id"] != table) & (gid >= 0)
+    assert objects.sum() >= 10
+    assert np.median(np.abs(depth[objects] - ref["depth"][objects])) <= DEPTH_MEDIAN_TOL_M
+    # segmentation: the same geom on (almost) every pixel; edges may differ by a pixel
+    assert np.mean(gid == ref["geom_id"]) > 0.97
+    assert np.all(np.asarray(out.rgb) >= 0) and np.all(np.asarray(out.rgb) <= 1)
