@@ -1,0 +1,211 @@
+"""`atgjax bench plan`: latency of the jitted `plan_step` (Bayes filter + MAP + shortest path to the goal + the
+next action's goals) beside a plain NumPy/networkx planner doing the same update, at 31, 10³ and 10⁴ nodes.
+
+Graphs: the drill construction (31 nodes, 32 edges) and synthetic ATG sets of 10³ / 10⁴ nodes (demonstration
+chains of 5 aspects, one equivalence link per chain, one random cross edge per node). C = 3 clusters.
+Every timed call gets a different goal, belief and observation (cycled from 16 precomputed inputs); a
+1,000-call loop counts compiles of `plan_step` (goal: zero after the first).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from benchmarks._common import block, case, report, time_fn
+
+N_CLUSTERS = 3
+N_INPUTS = 16
+
+
+def _rp(dx):
+    from atgjax.actions import RobotProprio
+
+    return RobotProprio.create([0], [[dx, 0.0, 0.0]])
+
+
+def drill_graph():
+    from atgjax.graph import chain, drill_construction
+
+    grasp = [chain([_rp(0.01), _rp(0.02)], name=f"grasp{i}")[0] for i in range(3)]
+    reset = [chain([_rp(0.01), _rp(0.02), _rp(0.03)], name=f"reset{i}")[0] for i in range(5)]
+    return drill_construction(grasp, reset)[0]
+
+
+def synthetic_graph(n_nodes: int, seed: int = 0):
+    from atgjax.graph import ATG
+
+    rng = np.random.default_rng(seed)
+    g = ATG(f"synthetic{n_nodes}")
+    chain_len = 5
+    n_chains = n_nodes // chain_len
+    for c in range(n_chains):
+        ids = [g.add_node(atg_id=c, cluster_id=c % N_CLUSTERS) for _ in range(chain_len)]
+        for a, b in zip(ids[:-1], ids[1:]):
+            g.add_edge(a, b, _rp(float(rng.uniform(0.0, 0.1))))
+    for c in range(n_chains):
+        other = int(rng.integers(0, n_chains))
+        if other != c:
+            g.add_equivalence(c * chain_len + chain_len - 1, other * chain_len)
+    for _ in range(n_nodes):
+        s, d = rng.integers(0, g.num_nodes, 2)
+        g.add_edge(int(s), int(d), _rp(float(rng.uniform(0.0, 0.1))), cost=float(rng.uniform(1.0, 3.0)))
+    return g
+
+
+def _inputs(g, n_slots, seed):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(N_INPUTS):
+        ll = rng.normal(size=(N_CLUSTERS, n_slots)).astype(np.float32) * 3.0
+        belief = rng.uniform(size=(N_CLUSTERS, n_slots)).astype(np.float32)
+        belief[:, g.num_nodes:] = 0
+        belief /= belief.sum(-1, keepdims=True)
+        out.append({"loglik": ll, "belief": belief, "goal": int(rng.integers(0, g.num_nodes)),
+                    "dx": float(rng.uniform(0.0, 0.1))})
+    return out
+
+
+class ReferencePlanner:
+    """The same update written plainly: NumPy Bayes filter over an edge list, networkx Dijkstra to the goal."""
+
+    def __init__(self, g, sigma=0.02, equiv_cost=1e-3):
+        import networkx as nx
+
+        from atgjax.actions import as_arrays
+
+        self.n = g.num_nodes
+        self.src = np.array([e.src for e in g.edges])
+        self.dst = np.array([e.dst for e in g.edges])
+        self.kind = np.array([e.kind for e in g.edges])
+        self.params = np.stack([np.asarray(as_arrays(e.action).param_vector()) for e in g.edges])
+        self.sigma = sigma
+        self.graph = nx.MultiDiGraph()
+        self.graph.add_nodes_from(range(self.n))
+        for i, e in enumerate(g.edges):
+            self.graph.add_edge(e.src, e.dst, key=i, cost=e.cost)
+        for a, b in g.equivalences:
+            self.graph.add_edge(a, b, key=f"eq{a}-{b}", cost=equiv_cost)
+            self.graph.add_edge(b, a, key=f"eq{b}-{a}", cost=equiv_cost)
+
+    def step(self, belief, loglik, theta, kind, goal):
+        import networkx as nx
+
+        belief = belief[:, : self.n]
+        d = (self.params - theta[None, :]) / self.sigma
+        logw = np.where(self.kind == kind, -0.5 * np.sum(d * d, axis=1), -np.inf)
+        row_max = np.full(self.n, -np.inf)
+        np.maximum.at(row_max, self.src, logw)
+        dead = ~np.isfinite(row_max)
+        w = np.exp(logw - np.where(dead, 0.0, row_max)[self.src])
+        z = np.zeros(self.n)
+        np.add.at(z, self.src, w)
+        z = z + dead
+        pred = belief * (dead / z)[None, :]
+        for c in range(belief.shape[0]):
+            np.add.at(pred[c], self.dst, belief[c, self.src] * w / z[self.src])
+        log_post = loglik[:, : self.n] + np.log(np.maximum(pred, 1e-300))
+        log_post -= log_post.max(axis=1, keepdims=True)
+        post = np.exp(log_post)
+        post /= post.sum(axis=1, keepdims=True)
+        maps = post.argmax(axis=1)
+        dist = nx.shortest_path_length(self.graph, target=goal, weight="cost")
+        reach = [(dist[m], c) for c, m in enumerate(maps) if m in dist]
+        if not reach:
+            return post, maps, -1, math.inf
+        cost, c = min(reach)
+        u = int(maps[c])
+        if u == goal:
+            return post, maps, -1, cost
+        best = None
+        for node in [u]:
+            for _, v, key, data in self.graph.out_edges(node, keys=True, data=True):
+                if v in dist:
+                    score = data["cost"] + dist[v]
+                    if best is None or score < best[0]:
+                        best = (score, key, v)
+        edge = best[1] if isinstance(best[1], int) else -2  # -2: first hop is an equivalence link
+        return post, maps, edge, cost
+
+
+def _run_case(name, g, n_calls, repeats, ref_repeats):
+    import jax
+    import jax.numpy as jnp
+
+    from atgjax.actions import as_arrays
+    from atgjax.graph import Observation, PlannerParams, plan_step
+    from atgjax.graph.planner import _plan_step_jit
+
+    cap = g.num_nodes
+    datg = g.freeze(cap, g.num_edges, equiv_capacity=max(1, len(g.equivalences)))
+    params = PlannerParams.default()
+    inputs = _inputs(g, cap, seed=len(name))
+    n_feat, n_frames = 39, 6
+    base_obs = dict(cluster_valid=jnp.ones((N_CLUSTERS,), bool), feature_ids=-jnp.ones((n_feat, 3), jnp.int32),
+                    feature_xyz=jnp.zeros((n_feat, 3)), feature_valid=jnp.zeros((n_feat,), bool),
+                    frame_pos=jnp.zeros((n_frames, 3)), frame_quat=jnp.tile(jnp.array([1.0, 0, 0, 0]), (n_frames, 1)))
+    dev_inputs = [(jnp.asarray(x["belief"]), Observation(loglik=jnp.asarray(x["loglik"]), **base_obs),
+                   as_arrays(_rp(x["dx"])), jnp.asarray(True), jnp.asarray(x["goal"], jnp.int32)) for x in inputs]
+    dev_inputs = jax.device_put(dev_inputs)
+    counter = {"i": 0}
+
+    def ours():
+        b, o, a, h, goal = dev_inputs[counter["i"] % N_INPUTS]
+        counter["i"] += 1
+        return block(plan_step(datg, b, o, a, h, goal, params).edge_id)
+
+    t_ours = time_fn(ours, repeats=repeats, warmup=3)
+    compiles_before = _plan_step_jit._cache_size()
+    t0 = time.perf_counter()
+    for i in range(n_calls):
+        b, o, a, h, goal = dev_inputs[i % N_INPUTS]
+        r = plan_step(datg, b, o, a, h, goal, params)
+    block(r.edge_id)
+    loop_s = time.perf_counter() - t0
+    recompiles = _plan_step_jit._cache_size() - compiles_before
+
+    ref = ReferencePlanner(g)
+    thetas = [np.asarray(as_arrays(_rp(x["dx"])).param_vector()) for x in inputs]
+    rcount = {"i": 0}
+
+    def reference():
+        k = rcount["i"] % N_INPUTS
+        rcount["i"] += 1
+        x = inputs[k]
+        return ref.step(x["belief"], x["loglik"], thetas[k], 1, x["goal"])
+
+    t_ref = time_fn(reference, repeats=ref_repeats, warmup=1)
+    # Agreement: same MAP nodes and the same path cost on every precomputed input.
+    agree = 0
+    for k, x in enumerate(inputs):
+        b, o, a, h, goal = dev_inputs[k]
+        r = plan_step(datg, b, o, a, h, goal, params)
+        _, maps, _, cost = ref.step(x["belief"], x["loglik"], thetas[k], 1, x["goal"])
+        c_ours = float(r.cost)
+        same_cost = (math.isinf(c_ours) and math.isinf(cost)) or abs(c_ours - cost) < 1e-4
+        agree += int(np.array_equal(np.asarray(r.map_nodes), maps) and same_cost)
+    return case(name, g.num_nodes, t_ours, "numpy+networkx", t_ref, edges=g.num_edges,
+                equivalences=len(g.equivalences), clusters=N_CLUSTERS, loop_calls=n_calls, loop_s=loop_s,
+                loop_recompiles=int(recompiles), agree=f"{agree}/{N_INPUTS}", reference_p99_s=t_ref["p99_s"])
+
+
+def main(quick: bool = False, json_out: str | None = None) -> dict:
+    sizes = [("drill", None), ("synthetic", 1000)] + ([] if quick else [("synthetic", 10000)])
+    if quick:
+        sizes.append(("synthetic", 10000))
+    cases = []
+    for kind, n in sizes:
+        g = drill_graph() if kind == "drill" else synthetic_graph(n)
+        big = g.num_nodes >= 10000
+        n_calls = 200 if (quick and big) else 1000
+        repeats = 50 if quick else 300
+        cases.append(_run_case(f"plan_step {kind} {g.num_nodes}", g, n_calls, repeats, 5 if big else (10 if quick else 30)))
+    return report("plan", cases, json_out, note="ours: jitted plan_step incl. Bayes filter; times per call, seconds")
+
+
+if __name__ == "__main__":
+    import sys
+
+    main(quick="--quick" in sys.argv)
