@@ -157,14 +157,15 @@ def _run_case(name, g, n_calls, repeats, ref_repeats):
         return block(plan_step(datg, b, o, a, h, goal, params).edge_id)
 
     t_ours = time_fn(ours, repeats=repeats, warmup=3)
-    compiles_before = _plan_step_jit._cache_size()
+    cache_size = getattr(_plan_step_jit, "_cache_size", lambda: -1)  # private JAX API: guard for other versions
+    compiles_before = cache_size()
     t0 = time.perf_counter()
     for i in range(n_calls):
         b, o, a, h, goal = dev_inputs[i % N_INPUTS]
         r = plan_step(datg, b, o, a, h, goal, params)
     block(r.edge_id)
     loop_s = time.perf_counter() - t0
-    recompiles = _plan_step_jit._cache_size() - compiles_before
+    recompiles = cache_size() - compiles_before if compiles_before >= 0 else None
 
     ref = ReferencePlanner(g)
     thetas = [np.asarray(as_arrays(_rp(x["dx"])).param_vector()) for x in inputs]
@@ -188,7 +189,7 @@ def _run_case(name, g, n_calls, repeats, ref_repeats):
         agree += int(np.array_equal(np.asarray(r.map_nodes), maps) and same_cost)
     return case(name, g.num_nodes, t_ours, "numpy+networkx", t_ref, edges=g.num_edges,
                 equivalences=len(g.equivalences), clusters=N_CLUSTERS, loop_calls=n_calls, loop_s=loop_s,
-                loop_recompiles=int(recompiles), agree=f"{agree}/{N_INPUTS}", reference_p99_s=t_ref["p99_s"])
+                loop_recompiles=recompiles, agree=f"{agree}/{N_INPUTS}", reference_p99_s=t_ref["p99_s"])
 
 
 def main(quick: bool = False, json_out: str | None = None) -> dict:

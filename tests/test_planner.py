@@ -195,6 +195,7 @@ def test_visual_visual_needs_tool_and_target_observed():
     # Goal of the tool feature: mean of the target features (0.1, 0, 0) + offset (0, 0, 0.05).
     np.testing.assert_allclose(np.asarray(r.goals.pos[0]), [0.1, 0, 0.05], atol=1e-6)
     assert bool(r.goals.valid[0]) and not bool(r.goals.valid[1])
+    np.testing.assert_array_equal(np.asarray(r.search_cov), 0.0)  # no structural search on this action
     assert G.shortest_path(g, tool, inter, observed=[tool]) is None
     assert G.shortest_path(g, tool, inter, observed=[tool, target]) == [e_tool]
 

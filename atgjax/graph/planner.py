@@ -73,6 +73,8 @@ class PlanResult:
       cost: () float32 path cost from that MAP node to the goal (inf: no path).
       at_goal: () bool a MAP node is the goal (or equivalent to it at zero action cost).
       goals: `Goals` of the next action (all invalid when edge_id = −1).
+      search_cov: (3, 3) float32 the next action's structural-search covariance Σ (add the noise with
+        `atgjax.actions.structural_search(key, goals, search_cov)` each control step).
       dist: (N,) float32 cost-to-goal of every node under the current usable-edge mask.
     """
 
@@ -83,6 +85,7 @@ class PlanResult:
     cost: jnp.ndarray
     at_goal: jnp.ndarray
     goals: Goals
+    search_cov: jnp.ndarray
     dist: jnp.ndarray
 
 
@@ -180,7 +183,8 @@ def _plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArr
     goals = action_goals(act, obs.feature_ids, obs.feature_xyz, obs.feature_valid, obs.frame_pos, obs.frame_quat)
     goals = goals.replace(valid=goals.valid & (edge >= 0), orient_valid=goals.orient_valid & (edge >= 0))
     return PlanResult(belief=belief, map_nodes=maps, edge_id=edge, cluster=jnp.where(reachable, cluster, -1),
-                      cost=cost, at_goal=at_goal, goals=goals, dist=dist)
+                      cost=cost, at_goal=at_goal, goals=goals,
+                      search_cov=jnp.where(edge >= 0, act.search_cov, 0.0), dist=dist)
 
 
 _plan_step_jit = jax.jit(_plan_step)
