@@ -1,6 +1,12 @@
 """Actions in control-basis form φ|^σ_τ: action types a_RV / a_RP / a_VV, potentials φ_R / φ_V, goals,
 structural search (ICRA'17 §III-A5). Controllers that descend φ live in `atgjax.actions.controllers`."""
 
+from atgjax.actions.controllers import (
+    ControllerState,
+    PotentialController,
+    hand_ctrl,
+    tool_points_in_frame,
+)
 from atgjax.actions.potentials import (
     Goals,
     action_goals,
@@ -33,6 +39,10 @@ from atgjax.actions.types import (
 )
 
 __all__ = [
+    "ControllerState",
+    "PotentialController",
+    "hand_ctrl",
+    "tool_points_in_frame",
     "ActionArrays",
     "DEFAULT_FRAMES",
     "DEFAULT_REFS",
