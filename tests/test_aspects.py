@@ -239,3 +239,15 @@ def test_similarity_symmetric_and_matrix(setup):
     np.testing.assert_allclose(m[:5, 0], np.asarray(log_likelihood(obs, bank))[:5], rtol=1e-5)
     assert np.isclose(m[1, 1], float(aspect_similarity(aspects[1], aspects[2])), rtol=1e-5)
     assert np.all(np.isneginf(m[5:])) and np.all(np.isneginf(m[:, 2]))
+
+
+def test_cpu_chunked_bank_equals_loop(setup, monkeypatch):
+    # capacity 21 in chunks of 8: two chunks in the fori_loop plus a static remainder of 5
+    rng, aspects, bank, obs = setup
+    monkeypatch.setattr(likelihood_module, "CPU_CHUNK_MAX", 8)
+    many = [rand_aspect(rng) for _ in range(19)]
+    big = AspectBank.from_aspects(many, 21)
+    ll = np.asarray(log_likelihood(obs, big))
+    loop = np.array([float(aspect_similarity(obs, a)) for a in many])
+    np.testing.assert_allclose(ll[:19], loop, rtol=1e-5)
+    assert np.all(np.isneginf(ll[19:]))

@@ -234,9 +234,10 @@ class Aspect:
 
 def _check_finite_where(name, x, where):
     """Raise ValueError if `x` has NaN/inf where `where` is True (skipped for traced values)."""
-    if isinstance(x, jax.core.Tracer):
-        return
-    arr = np.asarray(x)
+    try:
+        arr = np.asarray(x)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return  # traced (e.g. under jax.grad): cannot check on the host
     if not np.all(np.isfinite(arr) | ~np.broadcast_to(where, arr.shape)):
         raise ValueError(f"{name}: found NaN or inf in a valid entry")
 

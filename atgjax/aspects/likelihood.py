@@ -3,7 +3,8 @@
     log p(z|x) = log p(r^z|r^x) + log p(q^z|q^x) + log p(l^z|l^x) [+ log p(force) + log p(proprio)]
 
 Each term is the log of a geometric mean, i.e. the MEAN of per-value GGD log-densities
-(an empty set contributes log 1 = 0):
+(an empty set contributes log 1 = 0; for the pose and location terms this value is
+`LikelihoodParams.log_empty`, default 0):
 
 - appearance r (eqs. 2-3): over the UNION of tuples of z and x, a missing response counted as 0,
   GGD(r^x - r^z; alpha = max(r^x + r^z, alpha_floor)).
@@ -19,6 +20,11 @@ Each term is the log of a geometric mean, i.e. the MEAN of per-value GGD log-den
 
 GGD(y; mu=0, alpha, beta) = exp(-(|y|/alpha)^beta) / Z, Z(alpha, beta) = 2 alpha Gamma(1/beta) / beta (eq. 4).
 `alpha_floor` (default 1e-6) keeps alpha > 0 when both responses are 0.
+
+Implementation: one observation against all C slots at once, bank axis last, elementwise over C
+(`_bank_log_likelihood`); tuple matching by an id-equality matrix (Kz x Kx) per slot; the pairs by
+circular shifts (no gathers, q never stored). On the CPU backend the bank is processed in chunks
+(bounded memory); elsewhere in one pass. `log_likelihood` is the jitted user boundary.
 """
 
 from __future__ import annotations
@@ -197,9 +203,15 @@ def _resolve_params(params):
     return LikelihoodParams.default() if params is None else params
 
 
-# Slots per chunk on the CPU backend: bounds the materialized matching intermediate (24 KB per slot at
-# K = 39) and keeps it in cache. Other backends evaluate the whole bank in one pass.
-CPU_CHUNK = 512
+# Slots per chunk on the CPU backend: bounds the materialized matching intermediate (Kz * Kx * 4 floats
+# per slot, 24 KB at K = 39) to about CPU_CHUNK_ELEMENTS floats. Other backends: the whole bank in one pass.
+CPU_CHUNK_MAX = 512
+CPU_CHUNK_ELEMENTS = 1 << 22
+
+
+def _cpu_chunk(n_obs_feat: int, n_asp_feat: int) -> int:
+    per_slot = max(1, n_obs_feat * n_asp_feat * 4)
+    return int(min(CPU_CHUNK_MAX, max(8, CPU_CHUNK_ELEMENTS // per_slot)))
 
 
 def _chunked_over_bank(fn, slots: Descriptors, chunk: int):
@@ -225,7 +237,11 @@ def _chunked_over_bank(fn, slots: Descriptors, chunk: int):
 @jax.jit
 def _log_likelihood_jit(obs: Aspect, slots: Descriptors, slot_valid, params):
     params = _resolve_params(params)
-    chunk = CPU_CHUNK if jax.default_backend() == "cpu" else slot_valid.shape[0]
+    capacity = slot_valid.shape[0]
+    if jax.default_backend() == "cpu":
+        chunk = _cpu_chunk(obs.ids.shape[-2], slots.keys.shape[0])
+    else:
+        chunk = capacity
 
     def one(o):
         z = describe(o)
