@@ -1,7 +1,7 @@
 """Hierarchical CNN features (ICRA'17 §III-A) against a slow reference, and their invariances.
 
-The reference is written the obvious way and shares no code with the fast path except the masked forward
-(`conv_activations`, tested by the AlexNet tests): one `jax.grad` per traced unit through the whole network
+The reference is written the obvious way and shares no code with the fast path except the per-layer masks
+(`layer_masks`, tested by hand here): its own masked conv stack, one `jax.grad` per traced unit through it
 (with the trace partials taken as gradients w.r.t. perturbations added to conv4 / conv3), a from-scratch
 guided-ReLU network for localization, Python loops and NumPy for selection and nearest points.
 """
@@ -14,9 +14,20 @@ from jax import lax
 
 from _boxes_scene import render_boxes
 from atgjax.geometry import Camera, cluster_masks, depth_to_points, segment_objects
-from atgjax.vision import ARCH_SPECS, conv_activations, init_params, lrn, max_pool, preprocess, resize_mask
+from atgjax.vision import ARCH_SPECS, init_params, lrn, max_pool, preprocess
 from atgjax.vision.guided import guided_relu
-from atgjax.vision.hierarchical import hierarchical_features, num_features
+from atgjax.vision.hierarchical import hierarchical_features, layer_masks, num_features
+
+# One jitted entry point for every test: shapes and static options repeat, so compiles are shared.
+features = jax.jit(hierarchical_features, static_argnames=("n_per_layer", "arch", "crop"))
+
+
+def _over_clusters(params, rgb, depth, masks, camera, point_masks, n_per_layer=(3, 3, 3), arch="caffenet"):
+    return jax.vmap(lambda m, pm: hierarchical_features(params, rgb, depth, m, camera, n_per_layer, arch,
+                                                        point_mask=pm))(masks, point_masks)
+
+
+features_vmap = jax.jit(_over_clusters, static_argnames=("n_per_layer", "arch"))
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +49,14 @@ def _reference(params, rgb, depth, mask, point_mask, camera, n_per_layer, arch):
     n5, n4, n3 = n_per_layer
     spec = ARCH_SPECS[arch]
     x = preprocess(rgb, arch)  # (1, H, W, 3)
-    m = jnp.asarray(mask)[None]
+    shapes, h = {}, x.shape[1:3]
+    for j in range(1, 6):  # grid sizes by the textbook formulas
+        c = spec.convs[f"conv{j}"]
+        if "pool" in c.pool_lrn_before:
+            h = tuple((-(-(n - 3) // 2) if spec.ceil_pool else (n - 3) // 2) + 1 for n in h)
+        h = tuple((n + 2 * c.pad - c.kernel) // c.stride + 1 for n in h)
+        shapes[f"conv{j}"] = h
+    lm = layer_masks(jnp.asarray(mask), shapes, arch)
 
     def net(image, eps3, eps4, relu):
         """The masked conv stack from the image, with perturbations added to conv3 and conv4."""
@@ -52,14 +70,14 @@ def _reference(params, rgb, depth, mask, point_mask, camera, n_per_layer, arch):
             p = params[f"conv{j}"]
             z = lax.conv_general_dilated(h, p["w"], (c.stride,) * 2, [(c.pad, c.pad)] * 2,
                                          dimension_numbers=("NHWC", "HWIO", "NHWC"), feature_group_count=c.groups)
-            h = relu(z + p["b"][None, None, None, :]) * resize_mask(m, z.shape[1:3])[..., None]
+            h = relu(z + p["b"][None, None, None, :]) * lm[f"conv{j}"][None, :, :, None]
             h = h + {3: eps3, 4: eps4}.get(j, 0.0)
             out[j] = h
         return out
 
-    acts = conv_activations(params, x, arch, mask=m)
-    a = {j: np.asarray(acts[f"conv{j}"][0]) for j in range(1, 6)}
-    zeros3, zeros4 = jnp.zeros((1,) + a[3].shape), jnp.zeros((1,) + a[4].shape)
+    zeros3 = jnp.zeros((1,) + shapes["conv3"] + (spec.convs["conv3"].out,))
+    zeros4 = jnp.zeros((1,) + shapes["conv4"] + (spec.convs["conv4"].out,))
+    a = {j: np.asarray(v[0]) for j, v in net(x, zeros3, zeros4, jax.nn.relu).items()}
 
     def top(score, n):
         return [int(i) for i in np.argsort(-score, kind="stable")[:n]]
@@ -68,12 +86,17 @@ def _reference(params, rgb, depth, mask, point_mask, camera, n_per_layer, arch):
         i = int(np.argmax(x2))
         return (i // x2.shape[1], i % x2.shape[1]), float(x2.reshape(-1)[i])
 
+    @jax.jit
+    def grad5(y, x_, ch):  # d a5[y, x, ch] / d a4, through the whole network
+        return jax.grad(lambda e: net(x, zeros3, e, jax.nn.relu)[5][0, y, x_, ch])(zeros4)
+
+    @jax.jit
+    def grad4(y, x_, ch):  # d a4[y, x, ch] / d a3
+        return jax.grad(lambda e: net(x, e, zeros4, jax.nn.relu)[4][0, y, x_, ch])(zeros3)
+
     def partials(layer, yx, ch, value):
-        """value * d(unit)/d(layer below), gated by the lower layer firing: one jax.grad, whole network."""
-        def unit(eps):
-            e3, e4 = (eps, zeros4) if layer == 4 else (zeros3, eps)
-            return net(x, e3, e4, jax.nn.relu)[layer][0, yx[0], yx[1], ch]
-        g = np.asarray(jax.grad(unit)(zeros4 if layer == 5 else zeros3))[0] * value
+        """value * d(unit)/d(layer below), gated by the lower layer firing: one jax.grad per unit."""
+        g = np.asarray((grad5 if layer == 5 else grad4)(yx[0], yx[1], ch))[0] * value
         return np.where(a[layer - 1] > 0, g, 0.0)
 
     feats = []  # (ids, level, response, layer, yx, ch)
@@ -93,12 +116,14 @@ def _reference(params, rgb, depth, mask, point_mask, camera, n_per_layer, arch):
                         level3.append(((f5, f4, f3), 3, r3, 3, yx3, f3))
     feats += level4 + level3  # breadth-first slot order
 
+    guided = {layer: jax.jit(lambda y, x_, ch, layer=layer: jax.grad(
+        lambda img: net(img, zeros3, zeros4, guided_relu)[layer][0, y, x_, ch])(x)) for layer in (3, 4, 5)}
     points, ok = (np.asarray(v) for v in depth_to_points(jnp.asarray(depth), camera))
     cand = ok & (point_mask > 0.5)
     rows, cols = np.nonzero(cand)
     out = []
     for ids, level, resp, layer, yx, ch in feats:
-        grad = jax.grad(lambda img: net(img, zeros3, zeros4, guided_relu)[layer][0, yx[0], yx[1], ch])(x)
+        grad = guided[layer](yx[0], yx[1], ch)
         w = np.abs(np.asarray(grad[0])).sum(-1)
         vv, uu = np.meshgrid(np.arange(w.shape[0]) + 0.5, np.arange(w.shape[1]) + 0.5, indexing="ij")
         uv = np.array([(w * uu).sum(), (w * vv).sum()]) / w.sum()
@@ -107,12 +132,23 @@ def _reference(params, rgb, depth, mask, point_mask, camera, n_per_layer, arch):
     return out
 
 
+def test_layer_masks_hand_worked():
+    # caffenet conv1: unit i has its receptive field [4i, 4i + 11), centre 4i + 5.5, cell [4i + 3.5, 4i + 7.5).
+    # A mask of image columns 8..11 (1-D, 1 row): unit 1 -> cell [7.5, 11.5): overlap 0.5 (col 7 excluded,
+    # col 8..10 full = 3, col 11 half = 0.5) -> 3.5 / 4 = 0.875; unit 2 -> [11.5, 15.5): col 11 half -> 0.125.
+    mask = jnp.zeros((67, 67)).at[:, 8:12].set(1.0)  # the same in every row
+    out = layer_masks(mask, {f"conv{j}": (n, n) for j, n in zip(range(1, 6), (15, 7, 3, 3, 3))}, "caffenet")
+    m1 = np.asarray(out["conv1"])[5]
+    np.testing.assert_allclose(m1[:4], [0.0, 0.875, 0.125, 0.0], atol=1e-6)
+    # conv3 unit 0: centre 17.5, cell [9.5, 25.5): cols 10, 11 full, col 9 half -> 2.5 / 16.
+    np.testing.assert_allclose(np.asarray(out["conv3"])[1, 0], 2.5 / 16, atol=1e-6)
+
+
 @pytest.mark.parametrize("arch,size,n_per_layer", [("caffenet", 131, (2, 2, 2)), ("torchvision", 99, (3, 2, 0))])
 def test_matches_slow_reference(arch, size, n_per_layer):
     params = init_params(jax.random.key(1), arch, include_fc=False)
     rgb, depth, mask, pmask, camera, _, _ = _scene(size)
-    hf = jax.jit(lambda p, r, d, m, pm: hierarchical_features(p, r, d, m, camera, n_per_layer, arch, point_mask=pm))(
-        params, rgb, depth, mask, pmask)
+    hf = features(params, rgb, depth, mask, camera, n_per_layer, arch, point_mask=pmask)
     ref = _reference(params, rgb, depth, mask, pmask, camera, n_per_layer, arch)
     assert hf.ids.shape == (num_features(n_per_layer), 3) == (len(ref), 3)
     np.testing.assert_array_equal(np.asarray(hf.ids), np.array([r[0] for r in ref]))
@@ -123,21 +159,112 @@ def test_matches_slow_reference(arch, size, n_per_layer):
     np.testing.assert_allclose(np.asarray(hf.xyz), np.array([r[4] for r in ref]), atol=1e-6)
 
 
-def test_crop_equals_whole_grid_and_vmap_over_clusters(caffenet):
-    # 131 px: level-3 units back-propagate through a 99-px image window instead of the whole image.
-    rgb, depth, _, _, camera, _, labels = _scene(131)
+def test_crop_equals_whole_grid_vmap_and_features_on_boxes(caffenet):
+    # 131 px: level-3 units back-propagate through a 99-px image window, level 4 through 131 of 131.
+    size = 131
+    rgb, depth, _, _, camera, seg, labels = _scene(size)
     masks = cluster_masks(jnp.asarray(labels), 3, dilate_px=4)
-    f = jax.jit(lambda m: hierarchical_features(caffenet, rgb, depth, m, camera))
-    batched = jax.jit(jax.vmap(lambda m: hierarchical_features(caffenet, rgb, depth, m, camera)))(masks)
-    whole = jax.jit(lambda m: hierarchical_features(caffenet, rgb, depth, m, camera, crop=False))
+    pmasks = (labels[None] == np.arange(3)[:, None, None]).astype(np.float32)
+    batched = features_vmap(caffenet, rgb, depth, masks, camera, pmasks)
+    whole = features(caffenet, rgb, depth, masks[0], camera, crop=False, point_mask=pmasks[0])
+    one = jax.tree_util.tree_map(lambda v: v[0], batched)
+    for name in ("ids", "level", "valid"):
+        np.testing.assert_array_equal(np.asarray(getattr(one, name)), np.asarray(getattr(whole, name)))
+    for name in ("response", "uv", "xyz"):
+        np.testing.assert_allclose(np.asarray(getattr(one, name)), np.asarray(getattr(whole, name)),
+                                   rtol=1e-5, atol=1e-4)
+    # On the rendered scene, valid features lie on the box surfaces (within 5 mm of the box's points).
+    points = np.asarray(depth_to_points(jnp.asarray(depth), camera)[0])
     for c in range(3):
-        one = f(masks[c])
-        ref = whole(masks[c])
-        for name in ("ids", "level", "valid"):
-            np.testing.assert_array_equal(np.asarray(getattr(one, name)), np.asarray(getattr(ref, name)))
-            np.testing.assert_array_equal(np.asarray(getattr(batched, name)[c]), np.asarray(getattr(one, name)))
-        for name in ("response", "uv", "xyz"):
-            np.testing.assert_allclose(np.asarray(getattr(one, name)), np.asarray(getattr(ref, name)),
-                                       rtol=1e-5, atol=1e-4)
-            np.testing.assert_allclose(np.asarray(getattr(batched, name)[c]), np.asarray(getattr(one, name)),
-                                       rtol=1e-5, atol=1e-4)
+        geom = np.bincount(seg[labels == c]).argmax()
+        assert geom >= 1  # a box, not the table
+        obj = points[seg == geom]
+        valid = np.asarray(batched.valid[c])
+        assert valid.sum() >= 30
+        xyz = np.asarray(batched.xyz[c])[valid]
+        dist = np.sqrt(((xyz[:, None, :] - obj[None, :, :]) ** 2).sum(-1)).min(1)
+        assert dist.max() < 0.005, dist.max()
+
+
+def test_pre_activation_mirrors_conv_layer():
+    from atgjax.vision import conv_layer
+    from atgjax.vision.guided import pre_activation
+
+    for arch in ("caffenet", "torchvision"):
+        params = init_params(jax.random.key(2), arch, include_fc=False)
+        x = jax.random.normal(jax.random.key(3), (1, 67, 67, 3))
+        for name in ("conv1", "conv2", "conv3", "conv4", "conv5"):
+            ref = conv_layer(params, name, x, arch)
+            np.testing.assert_allclose(np.asarray(jax.nn.relu(pre_activation(params, arch, name, x))),
+                                       np.asarray(ref), rtol=1e-5, atol=1e-5)
+            x = ref
+
+
+def _paste(canvas_hw, patch, top, left, fill):
+    out = np.full(canvas_hw + patch.shape[2:], fill, patch.dtype)
+    out[top:top + patch.shape[0], left:left + patch.shape[1]] = patch
+    return out
+
+
+def test_translation_by_16_px(caffenet):
+    # The 99-px scene pasted on a 131 x 163 canvas at columns 16 and 32: the conv3-conv5 stride is 16 px.
+    rgb, depth, mask, pmask, _, _, _ = _scene(99)
+    camera = Camera.from_fovy(45.0, 163, 131)
+    out = []
+    for left in (16, 32):
+        r, d, m, pm = (_paste((131, 163), a, 16, left, v) for a, v in
+                       ((rgb, 0.5), (depth, 0.0), (mask, 0.0), (pmask, 0.0)))
+        out.append(features(caffenet, r, d, m, camera, point_mask=pm))
+    a, b = out
+    np.testing.assert_array_equal(np.asarray(a.ids), np.asarray(b.ids))
+    both = np.asarray(a.valid) & np.asarray(b.valid)
+    assert both.sum() >= 30
+    shift = np.asarray(b.uv)[both] - np.asarray(a.uv)[both]
+    np.testing.assert_allclose(shift[:, 0], 16.0, atol=1.0)
+    np.testing.assert_allclose(shift[:, 1], 0.0, atol=1.0)
+
+
+def test_pixels_outside_dilated_mask_change_nothing(caffenet):
+    from atgjax.geometry import dilate
+
+    rgb, depth, mask, pmask, camera, _, _ = _scene(99)
+    # conv1 cells see up to ~8 px beyond their mask footprint (11-px kernel, 99/23-px cells): change only
+    # pixels more than 16 px (Chebyshev) from the dilated mask.
+    far = np.asarray(dilate(jnp.asarray(mask), 16)) == 0
+    assert far.mean() > 0.3
+    rng = np.random.default_rng(0)
+    rgb2 = np.where(far[..., None], rng.uniform(size=rgb.shape), rgb).astype(np.float32)
+    depth2 = np.where(far, rng.uniform(0.2, 2.0, depth.shape), depth).astype(np.float32)
+    a = features(caffenet, rgb, depth, mask, camera, point_mask=pmask)
+    b = features(caffenet, rgb2, depth2, mask, camera, point_mask=pmask)
+    for name in ("ids", "level", "valid"):
+        np.testing.assert_array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)))
+    for name in ("response", "uv", "xyz"):
+        np.testing.assert_allclose(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), rtol=1e-6, atol=1e-6)
+
+
+def test_bad_inputs_and_empty_mask(caffenet):
+    rgb, depth, mask, pmask, camera, _, _ = _scene(99)
+    # A mask over pixels with no valid depth: every feature invalid, nothing NaN.
+    hole = np.where(mask > 0, 0.0, depth).astype(np.float32)
+    hf = features(caffenet, rgb, hole, mask, camera, (2, 2, 0))
+    assert hf.ids.shape == (6, 3) and not np.asarray(hf.valid).any()
+    for leaf in jax.tree_util.tree_leaves(hf):
+        assert np.all(np.isfinite(np.asarray(leaf, np.float32)))
+    # An empty mask: all invalid too.
+    hf = features(caffenet, rgb, depth, np.zeros_like(mask), camera, (2, 2, 0))
+    assert not np.asarray(hf.valid).any()
+    bad = [
+        ("rgb", dict(rgb=rgb[..., 0])),
+        ("rgb", dict(rgb=rgb.astype(np.int32))),
+        ("depth", dict(depth=depth[:-1])),
+        ("mask", dict(mask=mask.astype(np.int32))),
+        ("mask", dict(mask=mask[None])),
+        ("camera", dict(camera=Camera.from_fovy(45.0, 67, 67))),
+        ("n_per_layer", dict(n_per_layer=(3, 0, 3))),
+        ("n_per_layer", dict(n_per_layer=(0, 3, 3))),
+    ]
+    for name, kw in bad:
+        args = dict(params=caffenet, rgb=rgb, depth=depth, mask=mask, camera=camera) | kw
+        with pytest.raises(ValueError, match=name):
+            hierarchical_features(**args)

@@ -25,7 +25,7 @@ from collections.abc import Mapping
 import jax
 import jax.numpy as jnp
 
-from atgjax.vision.alexnet import arch_spec, conv_layer
+from atgjax.vision.alexnet import arch_spec, conv_layer, lrn, max_pool
 
 
 @jax.custom_vjp
@@ -43,6 +43,27 @@ def _guided_bwd(x, g):
 
 
 guided_relu.defvjp(_guided_fwd, _guided_bwd)
+
+
+def pre_activation(params: Mapping, arch: str, name: str, x_prev: jax.Array) -> jax.Array:
+    """conv_layer(params, name, x_prev, arch) before its ReLU (and mask): (B, h, w, out) float32.
+
+    A local mirror of `atgjax.vision.conv_layer` (pool/LRN, convolution, bias; the tests check
+    relu(pre_activation) == conv_layer): with the ReLU gate taken from the forward pass, the vjp of this
+    function needs no forward convolution (XLA drops it), halving the cost of each backward step.
+    """
+    spec = arch_spec(arch)
+    conv = spec.convs[name]
+    x = x_prev
+    if "pool" in conv.pool_lrn_before:
+        x = max_pool(x, spec.ceil_pool)
+    if "lrn" in conv.pool_lrn_before:
+        x = lrn(x)
+    layer = params[name]
+    y = jax.lax.conv_general_dilated(
+        x, layer["w"], (conv.stride, conv.stride), [(conv.pad, conv.pad)] * 2,
+        dimension_numbers=("NHWC", "HWIO", "NHWC"), feature_group_count=conv.groups)
+    return y + layer["b"][None, None, None, :]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,7 +110,9 @@ def axis_crop(arch: str, name: str, size_in: int, n_out: int, crop: bool = True)
     pool_stride, pool_kernel = (2, 3) if pooled else (1, 1)
     align = conv.stride * pool_stride
     need = ((n_out - 1) * conv.stride + conv.kernel - 1) * pool_stride + pool_kernel
-    size_min = need + align - 1
+    # lo = (o0·stride − pad)·pool_stride is always ≡ −pad·pool_stride (mod align): flooring it to the
+    # alignment loses exactly that remainder, so the crop needs only that much slack (0 for CaffeNet).
+    size_min = need + (-conv.pad * pool_stride) % align
     if not crop or size_min >= size_in:
         size = size_in
     else:
@@ -106,6 +129,7 @@ def layer_window_vjp(
     window_cot: jax.Array,
     mask_out: jax.Array | None = None,
     *,
+    out_full: jax.Array | None = None,
     guided: bool = False,
     crop: bool = True,
 ) -> tuple[jax.Array, jax.Array]:
@@ -125,6 +149,8 @@ def layer_window_vjp(
       window_cot: (n_h, n_w, C_out) cotangent on the window (static size).
       mask_out: optional (H_out, W_out) the layer's mask on its output grid (`resize_mask`), folded into the
         cotangent.
+      out_full: optional (H_out, W_out, C_out) the layer's (masked, post-ReLU) output from the forward pass;
+        given, its ReLU gate (> 0) is used and the backward step skips the forward convolution.
       guided: clamp the cotangent at this layer's ReLU output to >= 0 (guided backpropagation).
       crop: False runs the layer on the whole input (reference / shared-forward mode).
 
@@ -149,7 +175,12 @@ def layer_window_vjp(
         cot = cot * m[:, :, None]
     if guided:
         cot = jnp.maximum(cot, 0.0)
-    y, vjp = jax.vjp(lambda x: conv_layer(params, name, x[None], arch)[0], x_crop)
+    if out_full is not None:
+        gate = jax.lax.dynamic_slice(out_full, (window_start[0], window_start[1], 0), cot.shape) > 0
+        cot = jnp.where(gate, cot, 0.0)
+        y, vjp = jax.vjp(lambda x: pre_activation(params, arch, name, x[None])[0], x_crop)
+    else:
+        y, vjp = jax.vjp(lambda x: conv_layer(params, name, x[None], arch)[0], x_crop)
     offset = window_start - jnp.stack([start[0] // geo_h.align, start[1] // geo_w.align])
     full_cot = jax.lax.dynamic_update_slice(jnp.zeros(y.shape, jnp.float32), cot, (offset[0], offset[1], 0))
     (grad,) = vjp(full_cot)
@@ -174,6 +205,7 @@ def guided_backprop_window(
     unit_yx: jax.Array,
     channel: jax.Array,
     *,
+    outputs: list[jax.Array] | None = None,
     crop: bool = True,
 ) -> tuple[jax.Array, jax.Array]:
     """Guided backpropagation of one unit down to the image, through receptive-field crops.
@@ -185,6 +217,7 @@ def guided_backprop_window(
       layer: the unit's conv layer, 1..5 (static).
       unit_yx: (2,) int32 the unit's (row, col) on its layer's grid.
       channel: () int32 its filter.
+      outputs: optional [a1, .., a5] the layers' forward outputs (ReLU gates; skips forward recomputation).
       crop: False back-propagates over whole grids (for tests and benchmarks).
 
     Returns:
@@ -195,6 +228,7 @@ def guided_backprop_window(
     cot = jax.nn.one_hot(channel, n_out, dtype=jnp.float32)[None, None, :]
     start = jnp.asarray(unit_yx, jnp.int32)
     for j in range(layer, 0, -1):
+        out_j = None if outputs is None else outputs[j - 1]
         start, cot = layer_window_vjp(params, arch, f"conv{j}", inputs[j - 1], start, cot, masks[j - 1],
-                                      guided=True, crop=crop)
+                                      out_full=out_j, guided=True, crop=crop)
     return start, cot

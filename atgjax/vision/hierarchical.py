@@ -3,7 +3,10 @@
 ICRA'17 (paper 001) §III-A, localized as in ICRA'18 (paper 000) §III-A2. Readings of the prose, made exact:
 
 1. Masked forward: each conv layer's post-ReLU response is multiplied by the cluster mask resized to that
-   layer's grid (`conv_activations(..., mask=...)`, area-averaged mask).
+   layer's grid (`layer_masks`): a unit's mask value is the mean of the image mask over the stride-sized
+   cell centred on the unit's receptive-field centre, so shifting the image by a multiple of a layer's
+   stride shifts that layer's mask exactly (area resizing to the grid size drifts by ~1 cell across the
+   image and breaks the 16-px translation equivariance of conv3-conv5).
 2. conv5: the top N5 filters by S(f) = Σ_mask log(1 + a5[:, :, f]) (zero outside the mask, so the sum runs
    over the mask). For each, the maximum unit u5 (first in row-major order on ties) with response r5 = a5(u5).
 3. "Back-propagate this max unit response" one layer down: the cotangent is r5 at u5 and 0 elsewhere, pulled
@@ -32,10 +35,80 @@ import jax.numpy as jnp
 
 from atgjax.geometry.camera import Camera, depth_to_points
 from atgjax.utils.checks import check_array
-from atgjax.vision.alexnet import CONV_LAYERS, arch_spec, conv_activations, resize_mask
+import numpy as np
+
+from atgjax.vision.alexnet import CONV_LAYERS, arch_spec, conv_layer
 from atgjax.vision.features_types import HierarchicalFeatures
 from atgjax.vision.guided import guided_backprop_window, layer_window_vjp
 from atgjax.vision.preprocess import preprocess
+
+
+def receptive_field_grid(arch: str) -> dict[str, tuple[int, float]]:
+    """{layer: (stride, centre offset)}: unit i of the layer has its receptive-field centre at image
+    coordinate offset + stride·i (continuous pixel coordinates: pixel p spans [p, p + 1))."""
+    spec = arch_spec(arch)
+    stride, offset = 1, 0.5
+    out = {}
+    for name in CONV_LAYERS:
+        conv = spec.convs[name]
+        if "pool" in conv.pool_lrn_before:  # 3/2 max-pool: window [2q, 2q + 3), centre 2q + 1
+            offset, stride = offset + stride, stride * 2
+        offset = offset + stride * ((conv.kernel - 1) / 2.0 - conv.pad)
+        stride = stride * conv.stride
+        out[name] = (stride, offset)
+    return out
+
+
+def _cell_matrix(n_out: int, n_in: int, stride: int, offset: float) -> np.ndarray:
+    """(n_out, n_in): row i averages the input over [offset + stride·(i − ½), offset + stride·(i + ½)) ∩ [0, n_in)."""
+    lo = offset + stride * (np.arange(n_out, dtype=np.float64) - 0.5)
+    lo, hi = lo[:, None], lo[:, None] + stride
+    pix = np.arange(n_in, dtype=np.float64)[None, :]
+    overlap = np.clip(np.minimum(hi, pix + 1.0) - np.maximum(lo, pix), 0.0, None)
+    total = overlap.sum(axis=1, keepdims=True)
+    return (overlap / np.where(total > 0, total, 1.0)).astype(np.float32)
+
+
+def layer_masks(mask: jax.Array, grid_sizes: dict[str, tuple[int, int]], arch: str) -> dict[str, jax.Array]:
+    """The image mask (H, W) on every conv layer's grid, aligned with the receptive-field centres.
+
+    Args:
+      mask: (H, W) in [0, 1].
+      grid_sizes: {layer: (h, w)} the conv grids.
+
+    Returns:
+      {layer: (h, w) float32}: mean of `mask` over the stride × stride cell centred on each unit's
+      receptive-field centre (`receptive_field_grid`), 0 where the cell lies outside the image.
+    """
+    out = {}
+    for name, (stride, offset) in receptive_field_grid(arch).items():
+        h, w = grid_sizes[name]
+        rows = jnp.asarray(_cell_matrix(h, mask.shape[0], stride, offset))
+        cols = jnp.asarray(_cell_matrix(w, mask.shape[1], stride, offset))
+        out[name] = jnp.einsum("hH,HW,wW->hw", rows, mask.astype(jnp.float32), cols,
+                               precision=jax.lax.Precision.HIGHEST)
+    return out
+
+
+def masked_activations(params: Mapping, x: jax.Array, mask: jax.Array, arch: str) -> tuple[dict, dict]:
+    """Masked forward pass (ICRA'17 §III-A) of one preprocessed image x (H, W, 3) with `layer_masks`.
+
+    Returns:
+      acts: {layer: (h, w, C)} post-ReLU responses times the layer's mask; masks: {layer: (h, w)}.
+    """
+    spec = arch_spec(arch)
+    sizes, n = {}, x.shape[:2]
+    for name in CONV_LAYERS:  # grid sizes from shapes only (no compute)
+        n = jax.eval_shape(lambda z, nm=name: conv_layer(params, nm, z, arch),
+                           jax.ShapeDtypeStruct((1,) + tuple(n) + (spec.convs[name].in_channels,), jnp.float32))
+        sizes[name] = n.shape[1:3]
+        n = n.shape[1:3]
+    masks = layer_masks(mask, sizes, arch)
+    acts, h = {}, x[None]
+    for name in CONV_LAYERS:
+        h = conv_layer(params, name, h, arch) * masks[name][None, :, :, None]
+        acts[name] = h[0]
+    return acts, masks
 
 
 def num_features(n_per_layer: tuple[int, int, int]) -> int:
@@ -50,12 +123,12 @@ def _argmax_2d(x: jax.Array) -> tuple[jax.Array, jax.Array]:
     return jnp.stack([flat // x.shape[1], flat % x.shape[1]]).astype(jnp.int32), x.reshape(-1)[flat]
 
 
-def _trace_down(params, arch, name, x_prev, gate, units_yx, channels, values, mask_out, n_keep, crop):
+def _trace_down(params, arch, name, x_prev, out, units_yx, channels, values, mask_out, n_keep, crop):
     """One trace step for a batch of units of layer `name`: the top `n_keep` filters of the layer below.
 
     Args:
-      x_prev: (h, w, C) input of layer `name` (the lower layer's masked activation); gate: same, > 0 where
-        the lower unit fires.
+      x_prev: (h, w, C) input of layer `name` (the lower layer's masked activation: > 0 where a unit fires).
+      out: the layer's own forward output (its ReLU gate).
       units_yx: (U, 2), channels: (U,), values: (U,) the units and their cotangent values.
 
     Returns:
@@ -65,9 +138,9 @@ def _trace_down(params, arch, name, x_prev, gate, units_yx, channels, values, ma
 
     def one(yx, ch, val):
         cot = (val * jax.nn.one_hot(ch, n_out, dtype=jnp.float32))[None, None, :]
-        start, grad = layer_window_vjp(params, arch, name, x_prev, yx, cot, mask_out, crop=crop)
+        start, grad = layer_window_vjp(params, arch, name, x_prev, yx, cot, mask_out, out_full=out, crop=crop)
         full = jax.lax.dynamic_update_slice(jnp.zeros(x_prev.shape, jnp.float32), grad, (start[0], start[1], 0))
-        partial = jnp.where(gate > 0, full, 0.0)
+        partial = jnp.where(x_prev > 0, full, 0.0)
         score = jnp.sum(jnp.log1p(jnp.maximum(partial, 0.0)), axis=(0, 1))
         _, filt = jax.lax.top_k(score, n_keep)
         maps = jnp.moveaxis(partial[:, :, filt], -1, 0)  # (n_keep, h, w)
@@ -77,11 +150,11 @@ def _trace_down(params, arch, name, x_prev, gate, units_yx, channels, values, ma
     return jax.vmap(one)(units_yx, channels, values)
 
 
-def _localize(params, arch, inputs, masks, layer, units_yx, channels, crop):
+def _localize(params, arch, inputs, outputs, masks, layer, units_yx, channels, crop):
     """Guided-backprop mean pixel (U, 2) (u, v) and gradient mass (U,) of a batch of units of one layer."""
 
     def one(yx, ch):
-        start, grad = guided_backprop_window(params, arch, inputs, masks, layer, yx, ch, crop=crop)
+        start, grad = guided_backprop_window(params, arch, inputs, masks, layer, yx, ch, outputs=outputs, crop=crop)
         w = jnp.sum(jnp.abs(grad), axis=-1)  # (m_h, m_w)
         total = jnp.sum(w)
         rows = start[0] + jnp.arange(w.shape[0], dtype=jnp.float32) + 0.5
@@ -111,18 +184,26 @@ def _nearest_points(uv, points, candidates):
     return jnp.where(exists, xyz, 0.0), jnp.broadcast_to(exists, uv.shape[:1])
 
 
+def _check(name, x, **kw):
+    """`check_array`, with dtype errors reported as ValueError too (the issue's contract)."""
+    try:
+        check_array(name, x, **kw)
+    except TypeError as err:
+        raise ValueError(str(err)) from err
+
+
 def _check_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask):
-    check_array("rgb", rgb, ndim=3, dtype_kind="f")
+    _check("rgb", rgb, ndim=3, dtype_kind="f")
     if rgb.shape[-1] != 3:
         raise ValueError(f"rgb: expected shape (H, W, 3), got {tuple(rgb.shape)}")
     h, w = rgb.shape[:2]
     spec = arch_spec(arch)
     if min(h, w) < spec.min_size:
         raise ValueError(f"rgb: {arch} needs H, W >= {spec.min_size}, got {tuple(rgb.shape)}")
-    check_array("depth", depth, shape=(h, w), dtype_kind="f")
-    check_array("mask", mask, shape=(h, w), dtype_kind="fb")
+    _check("depth", depth, shape=(h, w), dtype_kind="f")
+    _check("mask", mask, shape=(h, w), dtype_kind="fb")
     if point_mask is not None:
-        check_array("point_mask", point_mask, shape=(h, w), dtype_kind="fb")
+        _check("point_mask", point_mask, shape=(h, w), dtype_kind="fb")
     if not isinstance(camera, Camera):
         raise TypeError(f"camera: expected an atgjax.geometry.Camera, got {type(camera).__name__}")
     if (camera.height, camera.width) != (h, w):
@@ -167,15 +248,17 @@ def hierarchical_features(
       response (K,) float32, uv (K, 2) pixels (u right, v down), xyz (K, 3) camera frame metres, valid (K,).
 
     Raises:
-      ValueError / TypeError: shapes, dtypes, camera size or n_per_layer do not fit (names the argument).
+      ValueError: shapes, dtypes, camera size or n_per_layer do not fit (the message names the argument).
+      TypeError: `camera` is not a `Camera`.
     """
     _check_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask)
     n5, n4, n3 = (int(n) for n in n_per_layer)
     mask = jnp.asarray(mask, jnp.float32)
     x = preprocess(rgb, arch)[0]
-    acts = {k: v[0] for k, v in conv_activations(params, x[None], arch, mask=mask[None]).items()}
+    acts, layer_mask = masked_activations(params, x, mask, arch)
     inputs = [x] + [acts[name] for name in CONV_LAYERS[:-1]]
-    masks = [resize_mask(mask[None], acts[name].shape[:2])[0] for name in CONV_LAYERS]
+    outputs = [acts[name] for name in CONV_LAYERS]
+    masks = [layer_mask[name] for name in CONV_LAYERS]
 
     # conv5 level.
     a5 = acts["conv5"]
@@ -188,26 +271,26 @@ def hierarchical_features(
     levels = [jnp.full((n5,), 5, jnp.int32)]
     responses = [r5]
     uvs, masses = [], []
-    uv, mass = _localize(params, arch, inputs, masks, 5, u5, f5, crop)
+    uv, mass = _localize(params, arch, inputs, outputs, masks, 5, u5, f5, crop)
     uvs.append(uv), masses.append(mass)
 
     if n4 > 0:
-        f4, u4, r4 = _trace_down(params, arch, "conv5", acts["conv4"], acts["conv4"], u5, f5, r5, masks[4], n4, crop)
+        f4, u4, r4 = _trace_down(params, arch, "conv5", acts["conv4"], acts["conv5"], u5, f5, r5, masks[4], n4, crop)
         f4f, u4f, r4f = f4.reshape(-1), u4.reshape(-1, 2), r4.reshape(-1)
         par5 = jnp.repeat(f5, n4)
         ids.append(jnp.stack([par5, f4f, -jnp.ones_like(f4f)], -1))
         levels.append(jnp.full((n5 * n4,), 4, jnp.int32))
         responses.append(r4f)
-        uv, mass = _localize(params, arch, inputs, masks, 4, u4f, f4f, crop)
+        uv, mass = _localize(params, arch, inputs, outputs, masks, 4, u4f, f4f, crop)
         uvs.append(uv), masses.append(mass)
         if n3 > 0:
-            f3, u3, r3 = _trace_down(params, arch, "conv4", acts["conv3"], acts["conv3"], u4f, f4f, r4f, masks[3],
+            f3, u3, r3 = _trace_down(params, arch, "conv4", acts["conv3"], acts["conv4"], u4f, f4f, r4f, masks[3],
                                      n3, crop)
             f3f, u3f, r3f = f3.reshape(-1), u3.reshape(-1, 2), r3.reshape(-1)
             ids.append(jnp.stack([jnp.repeat(par5, n3), jnp.repeat(f4f, n3), f3f], -1))
             levels.append(jnp.full((n5 * n4 * n3,), 3, jnp.int32))
             responses.append(r3f)
-            uv, mass = _localize(params, arch, inputs, masks, 3, u3f, f3f, crop)
+            uv, mass = _localize(params, arch, inputs, outputs, masks, 3, u3f, f3f, crop)
             uvs.append(uv), masses.append(mass)
 
     ids = jnp.concatenate(ids).astype(jnp.int32)
