@@ -174,6 +174,10 @@ def test_plan_step_through_equivalent_nodes():
     r = G.plan_step(datg, belief, _obs(_onehot_loglik([3], 6)), as_arrays(rp(0.0)), False, 0)
     assert int(r.edge_id) == -1 and not bool(r.at_goal) and int(r.cluster) == -1  # no way back
     assert not bool(jnp.any(r.goals.valid))
+    with pytest.raises(ValueError, match="goal"):
+        G.plan_step(datg, belief, _obs(_onehot_loglik([3], 6)), as_arrays(rp(0.0)), False, 6)
+    with pytest.raises(ValueError, match="belief"):
+        G.plan_step(datg, belief[:, :4], _obs(_onehot_loglik([3], 6)), as_arrays(rp(0.0)), False, 3)
 
 
 def test_visual_visual_needs_tool_and_target_observed():

@@ -18,6 +18,7 @@ import heapq
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from atgjax.actions.potentials import Goals, action_goals
@@ -190,6 +191,22 @@ def _plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArr
 _plan_step_jit = jax.jit(_plan_step)
 
 
+def _check_inputs(datg, belief, obs, goal, check_loglik=True):
+    """Host-boundary shape checks (skipped for traced values)."""
+    if not isinstance(datg, DeviceATG):
+        raise TypeError(f"datg: expected a DeviceATG (ATG.freeze()), got {type(datg).__name__}")
+    n = datg.node_capacity
+    if belief.ndim != 2 or belief.shape[1] != n:
+        raise ValueError(f"belief: expected shape (C, {n}), got {tuple(belief.shape)}")
+    c = belief.shape[0]
+    if obs.cluster_valid.shape != (c,):
+        raise ValueError(f"obs.cluster_valid: expected shape ({c},), got {tuple(obs.cluster_valid.shape)}")
+    if check_loglik and (obs.loglik.ndim != 2 or obs.loglik.shape[0] != c):
+        raise ValueError(f"obs.loglik: expected shape ({c}, S), got {tuple(obs.loglik.shape)}")
+    if isinstance(goal, (int, np.integer)) and not 0 <= int(goal) < n:
+        raise ValueError(f"goal: expected a node id in [0, {n}), got {goal}")
+
+
 def plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArrays, has_action, goal,
               params: PlannerParams | None = None) -> PlanResult:
     """One jitted planning step (ICRA'17 §III-D).
@@ -207,6 +224,7 @@ def plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArra
       `PlanResult` (belief, map_nodes, edge_id, goals, ...). Never recompiles for new contents.
     """
     params = PlannerParams.default() if params is None else params
+    _check_inputs(datg, belief, obs, goal)
     return _plan_step_jit(datg, belief, obs, last_action, jnp.asarray(has_action, bool),
                           jnp.asarray(goal, jnp.int32), params)
 
@@ -231,6 +249,7 @@ def plan_step_aspects(datg: DeviceATG, bank, belief, aspects, obs: Observation, 
     from atgjax.aspects import LikelihoodParams
 
     params = PlannerParams.default() if params is None else params
+    _check_inputs(datg, belief, obs, goal, check_loglik=False)
     lik_params = LikelihoodParams.default() if lik_params is None else lik_params
     return _plan_step_aspects_jit(datg, bank, belief, aspects, obs, last_action, jnp.asarray(has_action, bool),
                                   jnp.asarray(goal, jnp.int32), params, lik_params)
