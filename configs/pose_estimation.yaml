@@ -39,6 +39,7 @@ features:
   input_size_px: 227         # crop padded to a square and resized to this (227 = CaffeNet's native size)
   n_per_layer: [30, 5, 0]    # N5 = 30, N4 = 5, no conv3 (the paper's pose setting)
   mask_dilate_px: 2          # object mask dilation at the input resolution
+  batch: 1                   # frames per feature call; > 1 vmaps over frames (use e.g. 32 on a GPU)
 likelihood:
   beta: 0.1                  # GGD shape (paper)
   c_q: 0.1                   # pose descriptor scale, metres (paper)

@@ -1,5 +1,6 @@
 """Pose estimation protocol (ICRA'17 §IV-A): hand-made cases, wrap-around, the quick config end to end."""
 
+import os
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -83,7 +84,7 @@ def test_heldout_training_split():
     assert not allowed_same[0, 4] and allowed_same[0, 2]
 
 
-def fake_features(params, rgb, depth, mask, camera, n_per_layer=(3, 3, 0), arch="caffenet"):
+def fake_features(params, rgb, depth, mask, camera, n_per_layer=(3, 3, 0), arch="caffenet", point_mask=None):
     """A stand-in for hierarchical_features (same signature and output type): the top-N5 masked conv5
     channels at their argmax, plus N4 synthetic children per conv5 feature, located in 3-D through depth."""
     from atgjax.geometry.camera import depth_to_points
@@ -184,3 +185,78 @@ def test_bad_config_keys():
         run_from_config({"experiment": "pose_estimation", "no_such_knob": 1}, "/tmp/unused")
     with pytest.raises(ValueError, match="protocol.memory"):
         run_from_config({"protocol": {"memory": "nearest"}}, "/tmp/unused")
+
+
+def test_notebook_runs_at_toy_size(quick_runs, tmp_path, monkeypatch):
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    pytest.importorskip("ipykernel")
+    try:
+        from atgjax.vision import hierarchical_features  # noqa: F401
+    except ImportError:
+        pytest.skip("atgjax.vision.hierarchical_features is not available yet")
+    monkeypatch.setenv("ATGJAX_NOTEBOOK_TOY", "1")
+    monkeypatch.setenv("ATGJAX_NOTEBOOK_OUT", str(tmp_path / "out"))
+    # the kernel is another process: share the suite's compile cache (the toy run has the fixture's shapes)
+    monkeypatch.setenv("ATGJAX_JAX_CACHE", os.environ.get("ATGJAX_JAX_CACHE", str(REPO / ".jax_cache")))
+    nb = nbformat.read(REPO / "experiments" / "pose_estimation.ipynb", as_version=4)
+    nbclient.NotebookClient(nb, timeout=600, kernel_name="python3",
+                            resources={"metadata": {"path": str(REPO / "experiments")}}).execute()
+    assert (tmp_path / "out" / "summary.json").is_file()
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
+    assert "pose estimation" in text and "median" in text
+
+
+def test_kernel_score_hand_made():
+    from atgjax.aspects import Aspect
+    from atgjax.studies.pose_kernel import kernel_scores, memory_descriptors
+
+    # z has features A (r=2 at 0,0,0) and B (r=1 at 1,0,0); x has A (r=2 at 0,0,0), B (r=3 at 1,0.5,0), C (r=3).
+    # Appearance over the union {A, B, C}, beta = 1: A |2-2|/4 = 0; B |3-1|/4 = 0.5; C aspect-only -> 1:
+    #   log p(r) = -(0 + 0.5 + 1) / 3 = -0.5.
+    # Pose over the matched pair (A, B): q^z = (1, 0, 0), q^x = (1, 0.5, 0); |diff| / c_q with c_q = 0.5
+    #   -> (0, 1, 0); log p(q) = -(0 + 1 + 0) / 3 = -1/3.
+    # A second aspect with nothing in common: appearance -(1 + 1 + 1) / 3 = -1; no matched pair -> 0.
+    z = Aspect.from_arrays(np.array([[1, -1, -1], [2, -1, -1]]), np.array([2.0, 1.0]),
+                           np.array([[0.0, 0, 0], [1.0, 0, 0]]))
+    x = Aspect.from_arrays(np.array([[1, -1, -1], [3, -1, -1], [2, -1, -1]]), np.array([2.0, 3.0, 3.0]),
+                           np.array([[0.0, 0, 0], [5.0, 5, 5], [1.0, 0.5, 0]]))
+    y = Aspect.from_arrays(np.array([[7, -1, -1], [8, -1, -1], [9, -1, -1]]), np.array([1.0, 1.0, 1.0]),
+                           np.zeros((3, 3)))
+    memory = memory_descriptors([x, y])
+    stack = Aspect.from_arrays(np.array([[1, -1, -1], [2, -1, -1], [5, -1, -1]]), np.array([2.0, 1.0, 9.0]),
+                               np.array([[0.0, 0, 0], [1.0, 0, 0], [0, 0, 0]]), np.array([True, True, False]))
+    import jax
+
+    # `stack` is z plus an invalid third slot, which must change nothing.
+    s = np.asarray(kernel_scores(jax.tree_util.tree_map(lambda a: a[None], z), memory, beta=1.0, c_q=0.5, w_q=1.0))
+    np.testing.assert_allclose(s[0], [-0.5 - 1 / 3, -1.0], rtol=1e-5)
+    s2 = np.asarray(kernel_scores(jax.tree_util.tree_map(lambda a: a[None], stack), memory, beta=1.0, c_q=0.5, w_q=2.0))
+    np.testing.assert_allclose(s2[0], [-0.5 - 2 / 3, -1.0], rtol=1e-5)
+
+
+def test_fit_moves_parameters_the_right_way():
+    from atgjax.studies.pose_fit import fit_positive_params
+
+    # Score = -c (m_a - z)^2 over memory m; the correct aspect is the nearest, so a sharper posterior
+    # (larger c) always lowers the loss: c must grow from 1 and the loss must fall.
+    memory = jnp.asarray([0.0, 1.0, 2.0, 3.0])
+    queries = jnp.asarray([0.1, 0.9, 2.2, 2.8, 1.1])
+    targets = np.array([0, 1, 2, 3, 1])
+    allowed = np.ones((5, 4), bool)
+
+    def score_fn(p, o, m):
+        return -p["c"] * (m - o) ** 2
+
+    values, hist = fit_positive_params(score_fn, {"c": 1.0}, queries, memory, targets, allowed,
+                                       ranges={"c": (0.1, 50.0)}, steps=30, learning_rate=0.2, batch=5)
+    assert values["c"] > 3.0 and hist["loss"][-1] < hist["loss"][0]
+    with pytest.raises(ValueError, match="targets"):
+        fit_positive_params(score_fn, {"c": 1.0}, queries, memory, targets, ~allowed)
+
+
+def test_bad_likelihood_forms():
+    from atgjax.studies.pose_estimation import run_from_config
+
+    with pytest.raises(ValueError, match="likelihood.forms"):
+        run_from_config({"likelihood": {"forms": ["kernel"], "main": "normalized"}}, "/tmp/unused")

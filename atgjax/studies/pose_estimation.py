@@ -62,6 +62,7 @@ def default_config() -> dict:
             "input_size_px": 99,  # crops are padded square and resized to this
             "n_per_layer": [30, 5, 0],  # (N5, N4, N3), the paper's pose setting
             "mask_dilate_px": 2,
+            "batch": 1,  # frames per feature call; > 1 vmaps over frames (GPU)
         },
         # the paper's constants (ICRA'17 §III-B); forms: "normalized" = atgjax.aspects.log_likelihood (eqs. 1-8
         # literally, with the GGD partition function), "kernel" = the GGD kernel without it (pose_kernel.py);
@@ -185,6 +186,12 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
     cfg = deep_merge(default_config(), copy.deepcopy(config), strict=True)
     if cfg["protocol"]["memory"] not in ("all", "same_object"):
         raise ValueError(f"protocol.memory: expected 'all' or 'same_object', got {cfg['protocol']['memory']!r}")
+    lk = cfg["likelihood"]
+    forms = list(lk["forms"])
+    bad = [f for f in forms if f not in _FORMS] + ([] if lk["main"] in forms else [lk["main"]])
+    if bad or not forms:
+        raise ValueError(f"likelihood.forms / likelihood.main: expected forms from {sorted(_FORMS)} with main among "
+                         f"them, got forms={forms!r}, main={lk['main']!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     timings = {}
@@ -210,7 +217,8 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
     params, identity = resolve_weights(fc["weights"], arch=fc["arch"], include_fc=want_fc7)
 
     aspects, feats, feat_s = extract_aspects(params, prepared,
-                                             n_per_layer=fc["n_per_layer"], arch=fc["arch"], feature_fn=feature_fn)
+                                             n_per_layer=fc["n_per_layer"], arch=fc["arch"], feature_fn=feature_fn,
+                                             batch=int(fc["batch"]))
     timings["features_total_s"] = float(np.sum(feat_s))
     timings["features_first_frame_s"] = float(feat_s[0])
     timings["features_per_frame_s"] = float(np.median(feat_s[1:])) if len(feat_s) > 1 else float(feat_s[0])
@@ -223,12 +231,6 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
     allowed = (te_obj[:, None] == tr_obj[None, :]) if same_obj else np.ones((len(test), n_train), bool)
     chunk = int(cfg["protocol"]["match_chunk"])
 
-    lk = cfg["likelihood"]
-    forms = list(lk["forms"])
-    bad = [f for f in forms if f not in _FORMS] + ([] if lk["main"] in forms else [lk["main"]])
-    if bad or not forms:
-        raise ValueError(f"likelihood.forms / likelihood.main: expected forms from {sorted(_FORMS)} with main among "
-                         f"them, got forms={forms!r}, main={lk['main']!r}")
     base_params = LikelihoodParams.default(beta=lk["beta"], c_q=lk["c_q"])
     paper = {"beta": float(lk["beta"]), "c_q": float(lk["c_q"])}
     scorers = {  # form -> (score_fn(params, one observation, memory) -> (A,), paper params, memory)

@@ -10,6 +10,7 @@ scaled by input_size / side.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import jax
@@ -26,14 +27,16 @@ class PreparedFrame:
     Attributes:
       rgb: (S, S, 3) float32 in [0, 1].
       depth: (S, S) float32 metres (holes already filled).
-      mask: (S, S) float32 in {0, 1}, dilated by `mask_dilate_px`.
+      mask: (S, S) float32 in {0, 1}, dilated by `mask_dilate_px` (the masked forward pass).
       camera: intrinsics of the S x S image.
+      point_mask: (S, S) float32 in {0, 1}, the undilated object mask (pixels that may localize a feature).
     """
 
     rgb: np.ndarray
     depth: np.ndarray
     mask: np.ndarray
     camera: Camera
+    point_mask: np.ndarray
 
 
 def prepare_frame(frame, input_size: int, *, focal_px: float, full_size=(640, 480), mask_dilate_px: int = 2):
@@ -63,44 +66,67 @@ def prepare_frame(frame, input_size: int, *, focal_px: float, full_size=(640, 48
     rgb_s = np.asarray(Image.fromarray((rgb * 255).round().astype(np.uint8)).resize((s, s), Image.BILINEAR),
                        np.float32) / np.float32(255.0)
     depth_s = np.asarray(Image.fromarray(depth.astype(np.float32), mode="F").resize((s, s), Image.NEAREST), np.float32)
-    mask_s = np.asarray(Image.fromarray(mask * 255).resize((s, s), Image.NEAREST)) > 0
+    point_s = np.asarray(Image.fromarray(mask * 255).resize((s, s), Image.NEAREST)) > 0
+    mask_s = point_s
     if mask_dilate_px > 0:
-        mask_s = ndimage.binary_dilation(mask_s, iterations=int(mask_dilate_px))
+        mask_s = ndimage.binary_dilation(point_s, iterations=int(mask_dilate_px))
     scale = s / side
     cx = (full_size[0] / 2.0 - float(frame.loc[0]) + pad_x) * scale
     cy = (full_size[1] / 2.0 - float(frame.loc[1]) + pad_y) * scale
     f = float(focal_px) * scale
     cam = Camera(fx=jnp.float32(f), fy=jnp.float32(f), cx=jnp.float32(cx), cy=jnp.float32(cy), width=s, height=s)
-    return PreparedFrame(rgb=rgb_s, depth=depth_s, mask=mask_s.astype(np.float32), camera=cam)
+    return PreparedFrame(rgb=rgb_s, depth=depth_s, mask=mask_s.astype(np.float32), camera=cam,
+                         point_mask=point_s.astype(np.float32))
 
 
-def extract_aspects(params, prepared, *, n_per_layer=(30, 5, 0), arch="caffenet", feature_fn=None):
+def extract_aspects(params, prepared, *, n_per_layer=(30, 5, 0), arch="caffenet", feature_fn=None, batch: int = 1):
     """Hierarchical CNN features of every frame -> `Aspect`s (no robot frames: no location descriptor).
 
     Args:
       params: AlexNet parameters.
-      prepared: sequence of `PreparedFrame`.
+      prepared: sequence of `PreparedFrame` (all the same size).
       n_per_layer: (N5, N4, N3); the paper's pose study uses (30, 5, 0).
       arch: "caffenet" or "torchvision".
-      feature_fn: the feature extractor, default `atgjax.vision.hierarchical_features` (a test double may be
-        passed; same signature).
+      feature_fn: the feature extractor, default `atgjax.vision.hierarchical_features` (jitted here); a test
+        double may be passed (same signature, `point_mask` keyword included).
+      batch: frames per call; > 1 vmaps the extractor over frames (for accelerators). The last batch is
+        padded by repeating a frame, so shapes never change.
 
     Returns:
-      (aspects list, features list (HierarchicalFeatures, host NumPy), seconds per frame list).
+      (aspects list, features list (HierarchicalFeatures, host NumPy), seconds per frame list: the time of
+      each call divided by the frames it held).
     """
     from atgjax.aspects import Aspect
 
+    n_per_layer = tuple(int(n) for n in n_per_layer)
     if feature_fn is None:
         from atgjax.vision import hierarchical_features as feature_fn
+    one = functools.partial(feature_fn, n_per_layer=n_per_layer, arch=arch)
+
+    def call(p, rgb, depth, mask, camera, point_mask):
+        return one(p, rgb, depth, mask, camera, point_mask=point_mask)
+
+    batch = max(1, int(batch))
+    fn = jax.jit(call) if batch == 1 else jax.jit(jax.vmap(call, in_axes=(None, 0, 0, 0, 0, 0)))
+    conv_params = {k: v for k, v in params.items() if k.startswith("conv")}
     aspects, feats, seconds = [], [], []
-    for p in prepared:
+    for i in range(0, len(prepared), batch):
+        chunk = list(prepared[i:i + batch])
+        n_real = len(chunk)
+        chunk += [chunk[-1]] * (batch - n_real) if batch > 1 else []
+        fields = [np.stack([getattr(p, k) for p in chunk]) for k in ("rgb", "depth", "mask", "point_mask")]
+        cams = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[p.camera for p in chunk])
+        if batch == 1:
+            fields, cams = [f[0] for f in fields], chunk[0].camera
         t0 = time.perf_counter()
-        hf = feature_fn(params, jnp.asarray(p.rgb), jnp.asarray(p.depth), jnp.asarray(p.mask), p.camera,
-                        n_per_layer=tuple(int(n) for n in n_per_layer), arch=arch)
-        hf = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(hf))
-        seconds.append(time.perf_counter() - t0)
-        feats.append(hf)
-        aspects.append(Aspect.from_features(hf))
+        out = fn(conv_params, *(jnp.asarray(f) for f in fields[:3]), cams, jnp.asarray(fields[3]))
+        out = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(out))
+        dt = (time.perf_counter() - t0) / n_real
+        for j in range(n_real):
+            hf = out if batch == 1 else jax.tree_util.tree_map(lambda x: x[j], out)
+            seconds.append(dt)
+            feats.append(hf)
+            aspects.append(Aspect.from_features(hf))
     return aspects, feats, seconds
 
 
