@@ -26,16 +26,19 @@ POOL = [(a, b, c) for a in range(3) for b in (-1, 0, 1) for c in (-1, 0, 1) if n
 
 # ------------------------------------------------------------------ independent reference
 
-def reference_loglik(z, x, beta=0.1, c_q=0.1, c_l=0.1, c_f=1.0, c_p=0.1, eps=1e-6):
+def reference_loglik(z, x, beta=0.1, c_q=0.1, c_l=0.1, c_f=1.0, c_p=0.1, eps=1e-6, empty_mismatch=10.0):
     """log p(z|x); z, x are dicts {"r": {tuple: r}, "xyz": {tuple: [x,y,z]}, "frames": {f: [x,y,z]},
-    "force": [3] or None, "proprio": {p: [x,y,z]}}. Empty sets contribute log 1 = 0."""
+    "force": [3] or None, "proprio": {p: [x,y,z]}}. An empty pose/location/force/proprio set scores
+    GGD(empty_mismatch * alpha; alpha) (the appearance union, and a term neither side has, count 0)."""
     log_gamma = math.lgamma(1.0 / beta)
 
     def ggd(y, alpha):  # eq. 4 with mu = 0, Z = 2 alpha Gamma(1/beta) / beta
         return -((abs(y) / alpha) ** beta) - (math.log(2.0 * alpha / beta) + log_gamma)
 
-    def mean(terms):
-        return sum(terms) / len(terms) if terms else 0.0
+    def mean(terms, alpha=None):
+        if terms:
+            return sum(terms) / len(terms)
+        return 0.0 if alpha is None else ggd(empty_mismatch * alpha, alpha)
 
     # eqs. 2-3: union of tuples, missing response = 0, alpha = r^x + r^z (floored)
     union = set(z["r"]) | set(x["r"])
@@ -49,7 +52,7 @@ def reference_loglik(z, x, beta=0.1, c_q=0.1, c_l=0.1, c_f=1.0, c_p=0.1, eps=1e-
             q_x = x["xyz"][a][c] - x["xyz"][b][c]
             q_z = z["xyz"][a][c] - z["xyz"][b][c]
             pose.append(ggd(q_x - q_z, c_q))
-    total += mean(pose)
+    total += mean(pose, c_q)
 
     # eqs. 7-8: distance from the feature centroid to each robot frame known on both sides
     def location(d):
@@ -59,11 +62,14 @@ def reference_loglik(z, x, beta=0.1, c_q=0.1, c_l=0.1, c_f=1.0, c_p=0.1, eps=1e-
         return {f: math.dist(cen, pos) for f, pos in d["frames"].items()}
 
     lz, lx = location(z), location(x)
-    total += mean([ggd(lx[f] - lz[f], c_l) for f in lz if f in lx])
+    total += mean([ggd(lx[f] - lz[f], c_l) for f in lz if f in lx], c_l if (lz or lx) else None)
     if z["force"] is not None and x["force"] is not None:
         total += mean([ggd(x["force"][c] - z["force"][c], c_f) for c in range(3)])
-    total += mean([ggd(x["proprio"][p][c] - z["proprio"][p][c], c_p)
-                   for p in z["proprio"] if p in x["proprio"] for c in range(3)])
+    elif z["force"] is not None or x["force"] is not None:
+        total += mean([], c_f)
+    proprio = [ggd(x["proprio"][p][c] - z["proprio"][p][c], c_p)
+               for p in z["proprio"] if p in x["proprio"] for c in range(3)]
+    total += mean(proprio, c_p if (z["proprio"] or x["proprio"]) else None)
     return total
 
 
@@ -164,16 +170,31 @@ def test_nondefault_params_match_reference():
 
 def test_hand_worked_single_feature():
     # One shared tuple, r^z = r^x = 1: y = 0, alpha = 2 -> log p_r = -log(2 * 2 * Gamma(10) / 0.1).
-    # No pairs, no frames (F = 0), no force, no proprio: the other terms are log 1 = 0.
+    # One feature: no pairs, so the pose set is empty and scores the empty-set value
+    # GGD(10 * 0.1; alpha = 0.1) = -(10)^0.1 - log(2 * 0.1 * Gamma(10) / 0.1) = -1.2589 - 13.4947.
+    # No frames on either side (F = 0), no force, no proprio: those terms are 0 for every slot.
+    empty_pose = -(10.0**0.1) - math.log(2.0 * 0.1 * math.gamma(10.0) / 0.1)
     ids = np.array([[3, 1, -1]], np.int32)
     a = Aspect.from_arrays(ids, np.array([1.0]), np.array([[0.0, 0.0, -1.0]]))
     b = Aspect.from_arrays(ids, np.array([1.0]), np.array([[0.5, 0.0, -1.0]]))
-    expected = -math.log(2.0 * 2.0 * math.gamma(10.0) / 0.1)
+    expected = -math.log(2.0 * 2.0 * math.gamma(10.0) / 0.1) + empty_pose
     assert float(aspect_similarity(a, b)) == pytest.approx(expected, rel=1e-6)
     # A disjoint tuple instead: union of 2, each missing on one side: y = r, alpha = r -> -1 - log Z(1).
     c = Aspect.from_arrays(np.array([[4, -1, -1]], np.int32), np.array([1.0]), np.array([[0.0, 0.0, -1.0]]))
-    expected = -1.0 - math.log(2.0 * 1.0 * math.gamma(10.0) / 0.1)
+    expected = -1.0 - math.log(2.0 * 1.0 * math.gamma(10.0) / 0.1) + empty_pose
     assert float(aspect_similarity(a, c)) == pytest.approx(expected, rel=1e-6)
+
+
+def test_sharing_nothing_never_beats_a_perfect_match():
+    # Why the empty-set rule is not log 1 = 0: an aspect with no tuple in common must score below the
+    # observation's own aspect (a perfect match), with robot frames and force on both sides.
+    rng = np.random.default_rng(3)
+    raw = random_raw(rng, n_valid=K)
+    same = make_aspect(raw)
+    ids_other = raw[0].copy()
+    ids_other[:, 0] += 100  # disjoint tuples
+    other = make_aspect((ids_other,) + raw[1:])
+    assert float(aspect_similarity(same, same)) > float(aspect_similarity(same, other))
 
 
 def test_invalid_features_masked_inside_jit():

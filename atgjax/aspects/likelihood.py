@@ -2,9 +2,13 @@
 
     log p(z|x) = log p(r^z|r^x) + log p(q^z|q^x) + log p(l^z|l^x) [+ log p(force) + log p(proprio)]
 
-Each term is the log of a geometric mean, i.e. the MEAN of per-value GGD log-densities
-(an empty set contributes log 1 = 0; for the pose and location terms this value is
-`LikelihoodParams.log_empty`, default 0):
+Each term is the log of a geometric mean, i.e. the MEAN of per-value GGD log-densities. The paper
+leaves an EMPTY set (no common tuple pair, no common robot frame, force or proprioception missing on
+one side) undefined. Counting it as log 1 = 0 would let an aspect that shares nothing beat a perfect
+match, because every proper GGD log-density is negative (about -13.5 at alpha = 0.1, beta = 0.1). So an
+empty set scores as if each value differed by `empty_mismatch` scales: log GGD(empty_mismatch * alpha;
+alpha, beta), default empty_mismatch = 10 (1 m for the pose term): worse than any plausible match,
+never -inf. The appearance union is empty only when both sides have no feature (it then counts 0).
 
 - appearance r (eqs. 2-3): over the UNION of tuples of z and x, a missing response counted as 0,
   GGD(r^x - r^z; alpha = max(r^x + r^z, alpha_floor)).
@@ -51,10 +55,9 @@ class LikelihoodParams:
       c_f: force scale alpha, newtons, 1.0 (our choice).
       c_p: proprioception scale alpha, metres, 0.1 (our choice).
       alpha_floor: lower bound of the appearance alpha = r^x + r^z, 1e-6 (response units).
-      log_empty: value of log p(q^z|q^x) and of log p(l^z|l^x) when their intersection is empty;
-        0 (= log 1, the empty product). Note: with beta = 0.1 every GGD log-density is about -13.5 at
-        alpha = 0.1, so with log_empty = 0 an aspect sharing NO tuple scores higher on the pose term
-        than a perfect match; a value such as -20 removes that bias.
+      empty_mismatch: an empty pose / location / force / proprioception set scores
+        log GGD(empty_mismatch * alpha; alpha, beta), in units of that term's alpha; 10 (see the module
+        docstring for why not log 1 = 0).
     """
 
     beta: jnp.ndarray
@@ -63,15 +66,15 @@ class LikelihoodParams:
     c_f: jnp.ndarray
     c_p: jnp.ndarray
     alpha_floor: jnp.ndarray
-    log_empty: jnp.ndarray
+    empty_mismatch: jnp.ndarray
 
     @classmethod
     def default(cls, beta=0.1, c_q=0.1, c_l=0.1, c_f=1.0, c_p=0.1, alpha_floor=1e-6,
-                log_empty=0.0) -> "LikelihoodParams":
+                empty_mismatch=10.0) -> "LikelihoodParams":
         """The paper's defaults (overridable); every field becomes a () float array."""
         f = lambda v: jnp.asarray(v, jnp.result_type(float))  # noqa: E731
         return cls(beta=f(beta), c_q=f(c_q), c_l=f(c_l), c_f=f(c_f), c_p=f(c_p), alpha_floor=f(alpha_floor),
-                   log_empty=f(log_empty))
+                   empty_mismatch=f(empty_mismatch))
 
 
 def ggd_log_partition(alpha, beta):
@@ -168,7 +171,9 @@ def _bank_log_likelihood(z: Descriptors, x: Descriptors, p: LikelihoodParams):
         acc = acc + weight * jnp.where(both[:, None, :], term, 0.0)
     s_q = jnp.sum(acc, axis=(0, 1))
     n_q = 3 * (n_m * (n_m - 1) // 2)
-    log_q = _mean_or_zero(-s_q - n_q * (log_z_unit + jnp.log(c_q)), n_q, p.log_empty.astype(dt))
+    # An empty set scores like values `empty_mismatch` scales off: -(m)^beta - log Z(c, beta).
+    empty_unit = -_pow_beta(p.empty_mismatch.astype(dt), beta) - log_z_unit
+    log_q = _mean_or_zero(-s_q - n_q * (log_z_unit + jnp.log(c_q)), n_q, empty_unit - jnp.log(c_q))
 
     # Location over robot frames valid on both sides (eqs. 7-8).
     lv = z.location_valid[:, None] & x.location_valid
@@ -176,20 +181,26 @@ def _bank_log_likelihood(z: Descriptors, x: Descriptors, p: LikelihoodParams):
     dl = jnp.abs(x.location - z.location.astype(dt)[:, None]) / c_l
     s_l = jnp.sum(jnp.where(lv, _pow_beta(dl, beta), 0.0), axis=0)
     n_l = jnp.sum(lv, axis=0)
-    log_l = _mean_or_zero(-s_l - n_l * (log_z_unit + jnp.log(c_l)), n_l, p.log_empty.astype(dt))
+    any_frames = jnp.any(z.location_valid[:, None] | x.location_valid, axis=0)
+    log_l = _mean_or_zero(-s_l - n_l * (log_z_unit + jnp.log(c_l)), n_l,
+                          jnp.where(any_frames, empty_unit - jnp.log(c_l), 0.0))
 
     # Force (3 values) and proprioception (3 per frame), same GGD model, own scales.
     fv = z.force_valid & x.force_valid
     c_f = p.c_f.astype(dt)
     s_f = jnp.sum(_pow_beta(jnp.abs(x.force - z.force.astype(dt)[:, None]) / c_f, beta), axis=0)
-    log_f = jnp.where(fv, -s_f / 3.0 - (log_z_unit + jnp.log(c_f)), 0.0)
+    any_force = z.force_valid | x.force_valid  # neither side sensed force: no evidence, 0 for every slot
+    log_f = jnp.where(fv, -s_f / 3.0 - (log_z_unit + jnp.log(c_f)),
+                      jnp.where(any_force, empty_unit - jnp.log(c_f), 0.0))
 
     pv = z.proprio_valid[:, None] & x.proprio_valid
     c_p = p.c_p.astype(dt)
     dp = jnp.abs(x.proprio - z.proprio.astype(dt)[:, :, None]) / c_p
     s_p = jnp.sum(jnp.where(pv[:, None, :], _pow_beta(dp, beta), 0.0), axis=(0, 1))
     n_p = 3 * jnp.sum(pv, axis=0)
-    log_p = _mean_or_zero(-s_p - n_p * (log_z_unit + jnp.log(c_p)), n_p)
+    any_proprio = jnp.any(z.proprio_valid[:, None] | x.proprio_valid, axis=0)
+    log_p = _mean_or_zero(-s_p - n_p * (log_z_unit + jnp.log(c_p)), n_p,
+                          jnp.where(any_proprio, empty_unit - jnp.log(c_p), 0.0))
 
     return log_r + log_q + log_l + log_f + log_p
 
