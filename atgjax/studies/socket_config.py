@@ -35,9 +35,12 @@ def default_config() -> dict[str, Any]:
             "r_theta_range_rad": 0.25,  # in-hand angle uniform in [-range, range]
             "b_xy_radius_m": 0.04,  # bolt platform offset uniform in a disc of this radius
             "table2_pair": [0, 1],  # Table II: distilled from these two vs single ATGs from each
+            "approach_height_m": 0.01,  # demonstrated a_VV end: socket tip this far above the bolt top, on its axis
+            "press_m": 0.003,  # the demonstrated seating drop aims this far below the seated height
         },
         "camera": {
-            "name": "head",  # camera of the scene used for every observation
+            "name": "overhead",  # fixed camera of the scene looking down at the bolt platform
+            "fovy_deg": 30.0,  # narrower than the scene's 40 deg: ~3 mm per pixel at the ratchet at 99 px
             "width_px": 99,  # observation size (AlexNet input); 99 keeps the CPU run within budget
             "height_px": 99,
         },
@@ -48,24 +51,26 @@ def default_config() -> dict[str, Any]:
         },
         "clusters": {
             "max_clusters": 2,  # tool-in-hand and bolt platform (largest first)
-            "distance_m": 0.01,  # Euclidean clustering neighbour distance
+            "distance_m": 0.03,  # Euclidean clustering neighbour distance: merges palm + ratchet (2.1 cm step)
             "ransac_iters": 64,
             "ransac_threshold_m": 0.005,
             "dilate_px": 2,  # mask dilation (001 §III-A: keep the boundary)
         },
         "action": {
             "n_pairs": 1,  # a_VV: top-N (tool feature, target feature) pairs kept (000 §III-C2)
+            "stability_tol_m": 0.05,  # a tool feature is "held rigidly" if it moves less than this in the hand
         },
         "controller": {
-            "max_iterations": 3,  # a_VV repeated with refreshed observations at most this often
-            "converged_m": 0.002,  # stop when the mean tool-feature-to-goal distance is below this
+            "max_iterations": 2,  # a_VV executions (each with a fresh observation) at most
+            "converged_m": 0.002,  # stop when the commanded hand translation is shorter than this
             "gain": 1.0,  # fraction of the solved correction applied per iteration
-            "seat_drop_m": 0.03,  # the demonstrated a_RP drop that seats the socket after a_VV
+            "move_steps": 50,  # physics steps (5 ms) per hand move; every rollout has this length (one compile)
+            "seat_rollouts": 2,  # rollouts of move_steps for the seating a_RP drop
         },
         "metric": {
-            # Success: socket axis within the scene's radial clearance of the bolt axis (set from the scene
-            # when null; see socket_placement.success_threshold).
-            "success_threshold_m": None,
+            # Success = seated: socket tip within this of its seated pose (scene radial clearance 1.0 mm
+            # + 1.0 mm contact / weld compliance).
+            "seated_tol_m": 0.002,
         },
         "refine": {
             "enabled": True,  # beyond the paper: refine distilled a_VV offsets with optax on demo data only
@@ -74,8 +79,9 @@ def default_config() -> dict[str, Any]:
             "n_demos": [2, 3, 4, 5],  # which distilled ATGs get a refined curve
         },
         "run": {
-            "chunk_trials": 25,  # trials per jitted call on the CPU (all 125 at once on a GPU is fine)
+            "chunk_trials": 5,  # worlds per jitted call (demonstrations are padded to it: one compile per stage)
             "progress": True,
+            "resume": True,  # keep finished trials of an interrupted run with the same config
         },
     }
 

@@ -1,0 +1,142 @@
+"""Perception of one simulated world for the socket-placement study: render → plane + clusters → features.
+
+    render (JAX ray caster, `atgjax.sim.render`) → depth → RANSAC table plane → Euclidean clusters →
+    dilated cluster masks → hierarchical CNN features per cluster (`atgjax.vision.hierarchical_features`)
+    → feature xyz camera → world → `atgjax.learn.Observation` (+ the robot frames)
+
+One function for demonstrations and test trials alike, so both see the world the same way. Unbatched and
+jit-able (vmap it over worlds); the static sizes live in `PerceptionConfig`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from atgjax.geometry import se3
+from atgjax.geometry.masks import segment_objects
+from atgjax.learn.demonstration import Observation
+from atgjax.sim.render import Shading, camera_intrinsics, camera_pose, render, shading_from_model
+from atgjax.sim.sensors import FRAME_INDEX, robot_frames
+from atgjax.vision.hierarchical import hierarchical_features
+
+
+@dataclasses.dataclass(frozen=True)
+class PerceptionConfig:
+    """Static sizes of perception (hashable; changing one recompiles).
+
+    Attributes:
+      camera: camera name in the scene (fixed in the world).
+      width, height: image size, pixels (fed to AlexNet at this resolution).
+      n_per_layer: (N5, N4, N3) features traced per layer.
+      arch: AlexNet variant.
+      max_clusters: feature clusters kept (largest first).
+      cluster_distance_m, ransac_iters, ransac_threshold_m, dilate_px, min_cluster_px: segmentation knobs.
+      pixels_per_chunk: rays cast at a time by the renderer (memory bound).
+    """
+
+    camera: str = "overhead"
+    width: int = 99
+    height: int = 99
+    n_per_layer: tuple = (3, 3, 3)
+    arch: str = "caffenet"
+    max_clusters: int = 2
+    cluster_distance_m: float = 0.01
+    ransac_iters: int = 64
+    ransac_threshold_m: float = 0.005
+    dilate_px: int = 2
+    min_cluster_px: int = 20
+    pixels_per_chunk: int | None = None
+
+
+@struct.dataclass
+class PerceptionParams:
+    """Array inputs of perception shared by every world (a pytree: never recompiles when contents change).
+
+    Attributes:
+      cnn: AlexNet parameters (conv1..conv5).
+      shading: per-geom colours / patterns for the renderer.
+    """
+
+    cnn: dict
+    shading: Shading
+
+
+@struct.dataclass
+class View:
+    """What one observation saw, for pictures and the socket-head statistics (not used by the controller).
+
+    Attributes:
+      rgb: (H, W, 3) in [0, 1]; geom_id: (H, W) int32 renderer segmentation (-1 none);
+      labels: (H, W) int32 cluster slot per pixel (-1 none).
+    """
+
+    rgb: jnp.ndarray
+    geom_id: jnp.ndarray
+    labels: jnp.ndarray
+
+
+def observe(mjx_model, data, params: PerceptionParams, key, cfg: PerceptionConfig, holding=True):
+    """Observe one world.
+
+    Args:
+      mjx_model: `mjx.Model` of the scene; data: one world's `mjx.Data` (after forward/step).
+      params: `PerceptionParams`.
+      key: PRNG key for RANSAC.
+      cfg: `PerceptionConfig` (static).
+      holding: () bool, the right hand holds a tool (the proprioceptive grasp flag).
+
+    Returns:
+      (Observation with C = cfg.max_clusters clusters of K features each, feature xyz in the world frame;
+       View of the image).
+    """
+    out = render(mjx_model, data, cfg.camera, cfg.width, cfg.height, params.shading, cfg.pixels_per_chunk)
+    camera = camera_intrinsics(mjx_model, cfg.camera, cfg.width, cfg.height)
+    cam_pos, cam_rot = camera_pose(mjx_model, data, cfg.camera)
+    seg = segment_objects(out.depth, camera, key, max_clusters=cfg.max_clusters, n_iters=cfg.ransac_iters,
+                          plane_threshold=cfg.ransac_threshold_m, cluster_distance=cfg.cluster_distance_m,
+                          min_size=cfg.min_cluster_px, dilate_px=cfg.dilate_px)
+
+    def one_cluster(mask, c):
+        return hierarchical_features(params.cnn, out.rgb, out.depth, mask, camera, tuple(cfg.n_per_layer), cfg.arch,
+                                     point_mask=seg.labels == c)
+
+    hf = jax.vmap(one_cluster)(seg.masks, jnp.arange(cfg.max_clusters))
+    xyz_world = se3.camera_to_world(hf.xyz, cam_pos, cam_rot)
+    valid = hf.valid & seg.cluster_valid[:, None]
+    frame_pos, frame_rot = robot_frames(mjx_model, data)
+    holding_flags = jnp.zeros((frame_pos.shape[0],), bool).at[FRAME_INDEX["right_palm"]].set(jnp.asarray(holding))
+    obs = Observation(
+        feature_ids=hf.ids, feature_level=hf.level, feature_response=hf.response,
+        feature_xyz=jnp.where(valid[..., None], xyz_world, 0.0), feature_uv=hf.uv, feature_valid=valid,
+        cluster_valid=seg.cluster_valid & jnp.any(valid, axis=-1), frame_pos=frame_pos, frame_rot=frame_rot,
+        holding=holding_flags, force=jnp.zeros((3,), jnp.float32), force_valid=jnp.asarray(False),
+        cam_pos=cam_pos, cam_rot=cam_rot)
+    return obs, View(rgb=out.rgb, geom_id=out.geom_id, labels=seg.labels)
+
+
+def perception_params(model, cnn_params) -> PerceptionParams:
+    """`PerceptionParams` for an `mujoco.MjModel` and AlexNet parameters (host side)."""
+    return PerceptionParams(cnn=cnn_params, shading=shading_from_model(model))
+
+
+def features_on_geoms(uv, valid, geom_id, geom_ids) -> np.ndarray:
+    """Which features lie on the given geoms according to the renderer's segmentation (host side).
+
+    Args:
+      uv: (..., K, 2) pixels; valid: (..., K) bool; geom_id: (H, W) segmentation of the same image;
+      geom_ids: geoms that count (e.g. the socket head's).
+
+    Returns:
+      (..., K) bool: valid and the pixel under uv shows one of `geom_ids`.
+    """
+    uv = np.asarray(uv)
+    h, w = np.asarray(geom_id).shape
+    col = np.clip(np.floor(uv[..., 0]).astype(int), 0, w - 1)
+    row = np.clip(np.floor(uv[..., 1]).astype(int), 0, h - 1)
+    hit = np.isin(np.asarray(geom_id)[row, col], np.asarray(geom_ids))
+    return hit & np.asarray(valid, bool)

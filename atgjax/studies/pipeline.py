@@ -1,0 +1,265 @@
+"""The socket-placement trial loop (000 §III-D, §IV-D), batched over worlds.
+
+One a_VV iteration for every world of a batch (`vv_command`, pure and vmapped):
+
+    observation (C clusters of hierarchical features, world frame)
+      → aspects → log-likelihood against the bank of the ATG's tool / target aspects → MAP node per cluster
+      → the planner's a_VV edge is executable iff a cluster maps to the tool node and another to the target
+      → goals g_m = xyz(target feature m) + offset_m (`atgjax.actions.goals_from_features`)
+      → φ_V = Σ_m |v_m + t − g_m|² minimised over the hand translation t (tool features move rigidly with
+        the hand): t = mean_m (g_m − v_m)
+      → hand position targets += gain · t, physics (`atgjax.sim.rollout`) until the hand settles
+
+The loop (`SocketSim.run_trials`) repeats it with refreshed observations until |t| < converged_m or
+max_iterations, then seats the socket with the demonstrated a_RP drop (physics with socket–bolt contacts).
+
+Simplifications (stated in the report): the hand is translated only (its orientation is the grasp's, as
+in the demonstrations); the bolt platform is static, so its features are re-observed with the tool's at
+every iteration but only the tool cluster's assignment can change; no structural search while seating.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from atgjax.actions.potentials import goals_from_features, match_features
+from atgjax.aspects import Aspect, AspectBank, log_likelihood
+from atgjax.sim.rollout import rollout
+from atgjax.sim.scenes import name_id
+from atgjax.sim.sensors import FRAME_INDEX
+from atgjax.sim.truth import bolt_position, is_seated, socket_error, socket_position
+from atgjax.sim.worlds import Perturbation, make_worlds
+from atgjax.studies.perception import PerceptionConfig, PerceptionParams, observe
+
+LOCATION_FRAMES = ("right_palm", "left_palm", "right_shoulder", "left_shoulder")  # aspects' location descriptor
+TOOL_LABEL, TARGET_LABEL = 0, 1
+
+
+@struct.dataclass
+class VVPolicy:
+    """The a_VV edge of one ATG and the aspects of its tool / target nodes (a pytree; stack over ATGs).
+
+    Attributes:
+      tool_ids: (M, 3) int32 tool features v; target_ids: (M, 3) int32 target features v'; valid: (M,).
+      offsets: (M, 3) float32 world frame, metres: goal(v_m) = xyz(v'_m) + offsets[m].
+      bank: AspectBank of the tool and target aspects of the ATG's demonstrations.
+      bank_label: (S,) int32 TOOL_LABEL / TARGET_LABEL per bank slot (-1 empty).
+      seat_offset: (3,) float32 the a_RP drop that seats the socket (world, metres).
+    """
+
+    tool_ids: jnp.ndarray
+    target_ids: jnp.ndarray
+    valid: jnp.ndarray
+    offsets: jnp.ndarray
+    bank: AspectBank
+    bank_label: jnp.ndarray
+    seat_offset: jnp.ndarray
+
+
+def observation_aspects(obs) -> Aspect:
+    """Aspects (C stacked) of an observation's clusters; world frame for xyz and the location frames."""
+    idx = jnp.asarray([FRAME_INDEX[n] for n in LOCATION_FRAMES])
+    c = obs.feature_ids.shape[0]
+    frames = jnp.broadcast_to(obs.frame_pos[idx][None], (c, idx.shape[0], 3))
+    w = obs.feature_valid.astype(jnp.float32)
+    centroid = jnp.sum(obs.feature_xyz * w[..., None], axis=1) / jnp.maximum(jnp.sum(w, axis=1), 1.0)[:, None]
+    return Aspect(
+        ids=jnp.where(obs.feature_valid[..., None], obs.feature_ids, -1), level=obs.feature_level,
+        response=jnp.where(obs.feature_valid, obs.feature_response, 0.0), xyz=obs.feature_xyz,
+        valid=obs.feature_valid, centroid=centroid, frames_xyz=frames, frames_valid=jnp.ones(frames.shape[:2], bool),
+        force=jnp.zeros((c, 3)), force_valid=jnp.zeros((c,), bool), proprio=jnp.zeros((c, 0, 3)),
+        proprio_valid=jnp.zeros((c, 0), bool))
+
+
+def assign_clusters(obs, policy: VVPolicy):
+    """MAP bank slot per cluster (uniform prior) → which cluster is the tool and which the target.
+
+    Returns:
+      tool_c, target_c: () int32 cluster slots; ok: () bool both observed (the a_VV edge is executable).
+    """
+    loglik = log_likelihood(observation_aspects(obs), policy.bank)  # (C, S)
+    loglik = jnp.where(obs.cluster_valid[:, None], loglik, -jnp.inf)
+    slot = jnp.argmax(loglik, axis=1)
+    best = jnp.max(loglik, axis=1)
+    label = jnp.where(jnp.isfinite(best), policy.bank_label[slot], -1)
+    score_tool = jnp.where(label == TOOL_LABEL, best, -jnp.inf)
+    score_target = jnp.where(label == TARGET_LABEL, best, -jnp.inf)
+    tool_c, target_c = jnp.argmax(score_tool), jnp.argmax(score_target)
+    ok = jnp.isfinite(score_tool[tool_c]) & jnp.isfinite(score_target[target_c]) & (tool_c != target_c)
+    return tool_c.astype(jnp.int32), target_c.astype(jnp.int32), ok
+
+
+def vv_command(obs, policy: VVPolicy, offsets=None):
+    """One a_VV iteration for one world: the hand translation that brings the tool features to their goals.
+
+    Args:
+      obs: one world's `Observation` (C clusters).
+      policy: `VVPolicy`.
+      offsets: (M, 3) optional replacement for policy.offsets (differentiable; used by the refinement).
+
+    Returns:
+      delta: (3,) hand translation, world, metres (0 when the edge cannot run); ok: () bool;
+      n_pairs: () int32 pairs whose tool and target features were both found.
+    """
+    offsets = policy.offsets if offsets is None else offsets
+    tool_c, target_c, ok = assign_clusters(obs, policy)
+    v, v_found = match_features(obs.feature_ids[tool_c], obs.feature_xyz[tool_c], obs.feature_valid[tool_c],
+                                policy.tool_ids)
+    tgt, t_found = match_features(obs.feature_ids[target_c], obs.feature_xyz[target_c],
+                                  obs.feature_valid[target_c], policy.target_ids)
+    goal, goal_ok = goals_from_features(tgt[:, None, :], offsets, t_found[:, None])
+    use = v_found & goal_ok & policy.valid
+    w = use.astype(jnp.float32)
+    n = jnp.sum(w)
+    delta = jnp.sum((goal - v) * w[:, None], axis=0) / jnp.maximum(n, 1.0)
+    ok = ok & (n > 0)
+    return jnp.where(ok, delta, 0.0), ok, n.astype(jnp.int32)
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopConfig:
+    """Static knobs of the trial loop.
+
+    Attributes:
+      max_iterations: a_VV executions at most (observe → move), each with a fresh observation.
+      converged_m: stop when the commanded translation is shorter than this, metres.
+      gain: fraction of the translation applied per iteration.
+      move_steps: physics steps for the position-controlled hand to settle after a move (5 ms each); every
+        rollout has this length, so physics compiles once.
+      seat_rollouts: rollouts of `move_steps` for the seating motion (the target is set once).
+      seated_tol_m: seated when the socket tip is within this of its seated target (radial clearance 1.0 mm
+        of the scene + 1.0 mm for contact/weld compliance).
+    """
+
+    max_iterations: int = 2
+    converged_m: float = 0.002
+    gain: float = 1.0
+    move_steps: int = 50
+    seat_rollouts: int = 2
+    seated_tol_m: float = 0.002
+
+
+class SocketSim:
+    """Host-side driver: one scene, its perception and loop configuration, jitted batch stages.
+
+    Every stage is jitted once per batch size (trials run in chunks of one size, demonstrations padded to it),
+    and the iteration loop runs on the host between stages: one round trip per a_VV iteration, never per
+    physics step.
+    """
+
+    def __init__(self, model, pparams: PerceptionParams, pcfg: PerceptionConfig, lcfg: LoopConfig, seed: int = 0):
+        from mujoco import mjx
+
+        self.model = model
+        self.mjx_model = mjx.put_model(model)
+        self.pparams, self.pcfg, self.lcfg = pparams, pcfg, lcfg
+        self.key = jax.random.PRNGKey(seed)
+        self.slide_act = np.array([name_id(model, "actuator", n) for n in ("rh_x", "rh_y", "rh_z")], np.int32)
+        # Model and parameters are jit arguments (not closed-over constants): small HLO, reusable compiles.
+        self._observe = jax.jit(jax.vmap(lambda mm, d, pp, k: observe(mm, d, pp, k, pcfg), in_axes=(None, 0, None, None)))
+        self._command = jax.jit(jax.vmap(vv_command, in_axes=(0, None)))
+        self.timings: dict[str, float] = {}
+
+    def _tick(self, name, t0):
+        self.timings[name] = self.timings.get(name, 0.0) + time.perf_counter() - t0
+
+    def make(self, perturbations: np.ndarray):
+        """Worlds for (B, 5) perturbation rows (r_x, r_y, r_theta, b_x, b_y)."""
+        t0 = time.perf_counter()
+        p = np.asarray(perturbations, np.float32)
+        w = make_worlds(self.model, Perturbation.create(p[:, 0:2], p[:, 2], p[:, 3:5]), mjx_model=self.mjx_model)
+        jax.block_until_ready(w.eq_data)
+        self._tick("make_worlds_s", t0)
+        return w
+
+    def observe(self, worlds, iteration: int = 0):
+        t0 = time.perf_counter()
+        out = self._observe(self.mjx_model, worlds.data, self.pparams, jax.random.fold_in(self.key, iteration))
+        jax.block_until_ready(out)
+        self._tick("perception_s", t0)
+        return out
+
+    def move(self, worlds, delta, n_steps: int):
+        """Add `delta` (B, 3) to the right hand's position targets and simulate `n_steps` physics steps."""
+        t0 = time.perf_counter()
+        ctrl = worlds.data.ctrl.at[:, self.slide_act].add(jnp.asarray(delta, jnp.float32))
+        worlds = worlds.replace(data=worlds.data.replace(ctrl=ctrl))
+        worlds, _, _ = rollout(self.mjx_model, worlds, n_steps, record_every=n_steps)
+        jax.block_until_ready(worlds.data.qpos)
+        self._tick("physics_s", t0)
+        return worlds
+
+    def command(self, obs, policy: VVPolicy):
+        t0 = time.perf_counter()
+        out = self._command(obs, policy)
+        jax.block_until_ready(out)
+        self._tick("plan_and_goals_s", t0)
+        return out
+
+    def run_trials(self, worlds, policy: VVPolicy, obs0=None) -> dict[str, np.ndarray]:
+        """The a_VV loop and the seating for a batch of worlds under one ATG's policy.
+
+        Args:
+          worlds: `Worlds` (B) at their start states.
+          policy: `VVPolicy` (unbatched, shared by the batch).
+          obs0: the start states' observations (shared across ATGs), or None to observe here.
+
+        Returns:
+          dict of (B,) arrays: socket_error_m (after the a_VV, to the socket centred over the bolt at the
+          demonstrated approach height), seated_error_m (after seating, to the seated pose), success (seated),
+          iterations, edge_ok (the a_VV edge could run at the first iteration).
+        """
+        lc = self.lcfg
+        b = worlds.n_worlds
+        obs = obs0 if obs0 is not None else self.observe(worlds, 0)[0]
+        done = np.zeros(b, bool)
+        iterations = np.zeros(b, np.int32)
+        edge_ok0 = None
+        for it in range(lc.max_iterations):
+            if it > 0:
+                obs = self.observe(worlds, it)[0]
+            delta, ok, _ = self.command(obs, policy)
+            delta, ok = np.asarray(delta), np.asarray(ok)
+            if edge_ok0 is None:
+                edge_ok0 = ok.copy()
+            active = ~done & ok
+            iterations += active.astype(np.int32)
+            step = np.where(active[:, None], lc.gain * delta, 0.0)
+            worlds = self.move(worlds, step, lc.move_steps)
+            done |= ~ok | (np.linalg.norm(delta, axis=1) < lc.converged_m)
+            if done.all():
+                break
+        approach = self.approach_target(worlds, policy)
+        err_pre = np.linalg.norm(np.asarray(socket_position(self.model, worlds.data)) - approach, axis=1)
+        seat = np.broadcast_to(np.asarray(policy.seat_offset, np.float32), (b, 3))
+        worlds = self.move(worlds, seat, lc.move_steps)
+        for _ in range(lc.seat_rollouts - 1):
+            worlds = self.move(worlds, np.zeros_like(seat), lc.move_steps)
+        seated_err = np.asarray(socket_error(self.model, worlds.data))
+        success = np.asarray(is_seated(self.model, worlds.data, lc.seated_tol_m))
+        return {"socket_error_m": err_pre, "seated_error_m": seated_err, "success": success,
+                "iterations": iterations, "edge_ok": edge_ok0, "worlds": worlds}
+
+    def approach_target(self, worlds, policy: VVPolicy) -> np.ndarray:
+        """Ground truth of the a_VV's end (evaluation only; the learner never reads it): the socket tip on the
+        bolt axis, `approach_height_m` above the bolt top (the relation the demonstrator showed), (B, 3)."""
+        top = np.asarray(bolt_position(self.model, worlds.data), np.float64)
+        return top + np.array([0.0, 0.0, self.approach_height_m])[None, :]
+
+    approach_height_m = 0.01  # set by the study from the demonstration config
+
+
+def stack_policies(policies: list[VVPolicy]) -> VVPolicy:
+    """Stack policies of equal capacities along a new leading axis (for vmapping over ATGs)."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *policies)
+
+
+def to_numpy(tree) -> Any:
+    return jax.tree_util.tree_map(np.asarray, tree)

@@ -1,0 +1,268 @@
+"""The socket-placement study (000 §IV-C, §IV-D): accuracy vs number of demonstrations and Table II.
+
+    atgjax run configs/socket_placement.yaml --out results/socket_placement
+
+Stages (a progress line each): set-up → scripted demonstrations → ATGs for n = 1..5 (+ single from demo 2)
+→ start observations of every trial (shared by all ATGs) → the a_VV loop + seating per ATG → optional
+optax refinement on the demonstrations → results.csv / summary.json / plots / report.md. Finished trials are
+written after every chunk; a restart with the same config resumes (`atgjax.studies.results`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from atgjax.studies import grid as grid_mod
+from atgjax.studies import results as res
+from atgjax.studies.socket_config import config_fingerprint, default_config, resolve_config
+from atgjax.utils.io import atomic_write_json
+
+__all__ = ["default_config", "run_from_config", "run"]
+
+
+def _log(msg: str, t0: float, enabled: bool = True) -> None:
+    if enabled:
+        print(f"[socket_placement {time.perf_counter() - t0:7.1f} s] {msg}", file=sys.stderr, flush=True)
+
+
+def _git_sha() -> str | None:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                              cwd=Path(__file__).resolve().parents[2]).stdout.strip() or None
+    except Exception:
+        return None
+
+
+def _versions() -> dict[str, str]:
+    import flax
+    import jax
+    import mujoco
+
+    return {"python": platform.python_version(), "jax": jax.__version__, "flax": flax.__version__,
+            "mujoco": mujoco.__version__, "atgjax": __import__("atgjax").__version__}
+
+
+def build_sim(cfg: dict[str, Any]):
+    """The scene, weights and `SocketSim` of a resolved config. Returns (sim, weights identity)."""
+    from atgjax.sim.scenes import build_model, name_id
+    from atgjax.studies.perception import PerceptionConfig, perception_params
+    from atgjax.studies.pipeline import LoopConfig, SocketSim
+    from atgjax.vision import resolve_weights
+
+    model = build_model(cfg["scene"]["name"])
+    cam = cfg["camera"]
+    if cam.get("fovy_deg") is not None:  # a narrower view of the same fixed camera (documented in the config)
+        model.cam_fovy[name_id(model, "camera", cam["name"])] = float(cam["fovy_deg"])
+    params, identity = resolve_weights(cfg["vision"]["weights"], cfg["vision"]["arch"], include_fc=False)
+    cl = cfg["clusters"]
+    pcfg = PerceptionConfig(camera=cam["name"], width=int(cam["width_px"]), height=int(cam["height_px"]),
+                            n_per_layer=tuple(int(n) for n in cfg["vision"]["n_per_layer"]), arch=cfg["vision"]["arch"],
+                            max_clusters=int(cl["max_clusters"]), cluster_distance_m=float(cl["distance_m"]),
+                            ransac_iters=int(cl["ransac_iters"]), ransac_threshold_m=float(cl["ransac_threshold_m"]),
+                            dilate_px=int(cl["dilate_px"]))
+    ct = cfg["controller"]
+    lcfg = LoopConfig(max_iterations=int(ct["max_iterations"]), converged_m=float(ct["converged_m"]),
+                      gain=float(ct["gain"]), move_steps=int(ct["move_steps"]), seat_rollouts=int(ct["seat_rollouts"]),
+                      seated_tol_m=float(cfg["metric"]["seated_tol_m"]))
+    sim = SocketSim(model, perception_params(model, params), pcfg, lcfg, seed=int(cfg["seed"]))
+    sim.approach_height_m = float(cfg["demos"]["approach_height_m"])
+    return sim, identity
+
+
+def _pad(rows: np.ndarray, n: int) -> np.ndarray:
+    return np.concatenate([rows, np.repeat(rows[-1:], n - len(rows), axis=0)]) if len(rows) < n else rows
+
+
+def run_from_config(config: dict[str, Any], out_dir) -> dict[str, Any]:
+    """Run the study of `config` (merged over `default_config()`) into `out_dir`; returns the summary dict
+    (with a one-line "headline")."""
+    return run(resolve_config(config), Path(out_dir))
+
+
+def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
+    from atgjax.sim.truth import socket_head_geom_ids
+    from atgjax.studies import plots, report
+    from atgjax.studies.perception import features_on_geoms
+    from atgjax.studies.refine import refine_offsets
+    from atgjax.studies.socket_demos import learn_policy, record_demonstrations
+
+    t0 = time.perf_counter()
+    verbose = bool(cfg["run"]["progress"])
+    timings: dict[str, float] = {}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    store = res.TrialStore(out_dir, config_fingerprint(cfg), resume=bool(cfg["run"]["resume"]))
+    _log(f"set-up (resumed {store.resumed} finished trials)", t0, verbose)
+    sim, identity = build_sim(cfg)
+    chunk = int(cfg["run"]["chunk_trials"])
+    g = cfg["grid"]
+    full_grid = grid_mod.paper_grid(g["r_xy_m"], g["r_theta_rad"], g["b_xy_m"])
+    trials = grid_mod.select_trials(full_grid, g["max_trials"], seed=int(cfg["seed"]))
+    timings["setup_s"] = time.perf_counter() - t0
+
+    # --- demonstrations (never the test grid) and the ATGs learned from them
+    t = time.perf_counter()
+    dc = cfg["demos"]
+    demo_perts = grid_mod.sample_demo_perturbations(int(dc["pool_size"]), int(dc["seed"]), dc["r_xy_radius_m"],
+                                                    dc["r_theta_range_rad"], dc["b_xy_radius_m"])
+    _log(f"recording {len(demo_perts)} scripted demonstrations", t0, verbose)
+    demos, demo_views = record_demonstrations(sim, demo_perts, max(chunk, len(demo_perts)),
+                                              float(dc["approach_height_m"]), float(dc["press_m"]))
+    timings["demonstrations_s"] = time.perf_counter() - t
+    head_geoms = socket_head_geom_ids(sim.model)
+    pair = [int(i) for i in dc["table2_pair"]]
+    variants: dict[str, tuple[str, list[int]]] = {}  # variant key -> (csv variant, demo indices)
+    for n in dc["n_demos"]:
+        variants[f"n{n}"] = (res.MAIN_VARIANT, list(range(n)))
+    variants["single_b"] = ("single_demo2", [pair[1]])
+    if pair != [0, 1]:
+        variants["single_a"] = ("single_demo1", [pair[0]])
+        variants["distilled_ab"] = ("distilled_pair", pair)
+    cap = 2 * int(dc["pool_size"])
+    policies, atg_info = {}, {}
+    for key, (_, idx) in variants.items():
+        try:
+            pol, sel, seat = learn_policy([demos[i] for i in idx], int(cfg["action"]["n_pairs"]), cap,
+                                          float(cfg["action"]["stability_tol_m"]))
+            on_head = features_on_geoms(sel.tool_uv[0], sel.valid, demo_views["geom_id"][0, idx[0]], head_geoms)
+            policies[key] = pol
+            atg_info[key] = {"demos": idx, "rule": sel.rule, "tool_ids": sel.tool_ids, "target_ids": sel.target_ids,
+                             "offsets_m": sel.offsets, "valid": sel.valid, "variance_m2": sel.variance_m2,
+                             "hand_distance_m": sel.hand_distance_m, "tool_uv": sel.tool_uv[0],
+                             "on_socket_head": on_head,
+                             "on_socket_head_fraction": float(on_head.sum() / max(sel.valid.sum(), 1)),
+                             "seat_offset_m": seat, "learned": bool(sel.valid.any())}
+        except ValueError as exc:  # the learner refused these demonstrations: the ATG has no a_VV edge
+            policies[key] = None
+            atg_info[key] = {"demos": idx, "learned": False, "error": str(exc)}
+        _log(f"ATG {key} from demos {idx}: {'ok' if atg_info[key]['learned'] else 'no a_VV learned'}", t0, verbose)
+
+    if cfg["refine"]["enabled"]:
+        t = time.perf_counter()
+        for n in cfg["refine"]["n_demos"]:
+            base = policies.get(f"n{n}")
+            if base is None:
+                continue
+            pol, info = refine_offsets(base, demos[:n], int(cfg["refine"]["steps"]), float(cfg["refine"]["learning_rate"]))
+            policies[f"refined_n{n}"] = pol
+            variants[f"refined_n{n}"] = ("refined", list(range(n)))
+            atg_info[f"refined_n{n}"] = {"demos": list(range(n)), "learned": True, **info}
+        timings["refine_s"] = time.perf_counter() - t
+
+    # --- the sweep: chunks of trials, start observations shared by every ATG
+    t = time.perf_counter()
+    jobs = [(key, csv_v, len(idx)) for key, (csv_v, idx) in variants.items()]
+    n_chunks = -(-len(trials) // chunk)
+    done_trials = 0
+    for ci in range(n_chunks):
+        sel_trials = trials[ci * chunk:(ci + 1) * chunk]
+        todo = [(k, v, n) for k, v, n in jobs if not store.done(v, n, sel_trials).all()]
+        if todo:
+            rows = _pad(full_grid[sel_trials], chunk)
+            worlds0 = sim.make(rows)
+            obs0, _ = sim.observe(worlds0, 0)
+            for key, csv_v, n in todo:
+                pol = policies[key]
+                if pol is None:
+                    out = _no_action(sim, worlds0)
+                else:
+                    out = sim.run_trials(worlds0, pol, obs0)
+                m = len(sel_trials)
+                store.add(csv_v, res.trial_rows(n, sel_trials, full_grid[sel_trials], out["socket_error_m"][:m],
+                                                out["success"][:m], out["iterations"][:m]))
+        done_trials += len(sel_trials)
+        _log(f"sweep: {done_trials}/{len(trials)} trials x {len(jobs)} ATGs", t0, verbose)
+    timings["sweep_s"] = time.perf_counter() - t
+    timings.update({f"stage_{k}": v for k, v in sim.timings.items()})
+
+    # --- summaries, pictures, report
+    main = res.summarize_errors(store.get(res.MAIN_VARIANT))
+    for n, s in main.items():
+        info = atg_info.get(f"n{n}", {})
+        s["tool_features_on_head_fraction"] = info.get("on_socket_head_fraction")
+    refined = res.summarize_errors(store.get("refined")) if store.get("refined") else {}
+    single_b = res.summarize_errors(store.get("single_demo2")).get(1)
+
+    def rate(s):
+        return None if not s else {"successes": s["successes"], "trials": s["n_trials"], "rate": s["success_rate"]}
+
+    table2 = {"distilled": rate(main.get(2)) if pair == [0, 1] else rate(res.summarize_errors(store.get("distilled_pair")).get(2)),
+              "single_1": rate(main.get(1)) if pair == [0, 1] else rate(res.summarize_errors(store.get("single_demo1")).get(1)),
+              "single_2": rate(single_b)}
+    curves = {"ATG": main}
+    if refined:
+        curves["ATG + refined offsets"] = refined
+    plots.plot_accuracy_vs_demos(curves, out_dir / "accuracy_vs_demos.png")
+    panels = []
+    for n in (1, 2, 5):
+        info = atg_info.get(f"n{n}")
+        if info and info.get("learned"):
+            panels.append({"title": f"n = {n} ({info['rule']})", "rgb": demo_views["rgb"][0, 0],
+                           "uv": info["tool_uv"], "valid": info["valid"]})
+    if panels:
+        plots.plot_selected_features(panels, out_dir / "features.png")
+    shape = report.curve_shape(main)
+    ns = sorted(main)
+    headline = ("socket placement: mean error " + ", ".join(f"n={n}: {main[n]['mean_error_m'] * 1000:.1f} mm" for n in ns)
+                + "; seated " + ", ".join(f"n={n}: {main[n]['successes']}/{main[n]['n_trials']}" for n in ns))
+    summary = {
+        "headline": headline,
+        "n_trials": int(len(trials)),
+        "grid_is_paper": bool(g["max_trials"] is None and np.allclose(full_grid, grid_mod.paper_grid())),
+        "metric": ("socket_error_m: |socket tip - (bolt top + demonstrated approach height on the bolt axis)| after "
+                   "the a_VV loop; success: seated after the a_RP drop (tip within seated_tol_m of its seated pose)"),
+        "success_threshold_m": float(cfg["metric"]["seated_tol_m"]),
+        "success_threshold_source": "scene radial clearance 1.0 mm + 1.0 mm contact/weld compliance",
+        "per_n_demos": main, "refined_per_n_demos": refined, "single_demo2": single_b, "table2": table2,
+        "fig11_shape": shape, "atgs": atg_info,
+        "refine": {"note": _refine_note(main, refined, atg_info)} if refined else {},
+        "timings_s": {**timings, "total_s": time.perf_counter() - t0},
+        "config": cfg, "versions": _versions(), "git_sha": _git_sha(), "weights": identity,
+        "demonstration_perturbations": demo_perts,
+        "simplifications": SIMPLIFICATIONS,
+    }
+    atomic_write_json(out_dir / "summary.json", summary)
+    report.write_report(summary, out_dir / "report.md")
+    _log(f"done: {headline}", t0, verbose)
+    return summary
+
+
+SIMPLIFICATIONS = [
+    "The arm is a floating hand translated by its slide position actuators (orientation kept); the grasp is a weld.",
+    "The a_VV goal uses the learned (tool, target) feature pairs; the hand translation minimising phi_V is solved "
+    "in closed form for features moving rigidly with the hand, then executed by MuJoCo/MJX physics.",
+    "Tool and target clusters are identified by the aspect likelihood against the demonstrations' tool/target "
+    "aspects (uniform prior); the ATG has the single a_VV edge, so planning reduces to checking both are observed.",
+    "The seating a_RP has no structural search.",
+    "The embedded AlexNet weights are an untrained seeded initialisation unless a weights file is given.",
+]
+
+
+def _no_action(sim, worlds):
+    """Trials of an ATG without an a_VV edge: nothing moves before the seating drop (recorded as failures)."""
+    b = worlds.n_worlds
+    from atgjax.sim.truth import socket_position
+
+    err = np.linalg.norm(np.asarray(socket_position(sim.model, worlds.data)) -
+                         sim.approach_target(worlds, None), axis=1)
+    return {"socket_error_m": err, "success": np.zeros(b, bool), "iterations": np.zeros(b, np.int32)}
+
+
+def _refine_note(main, refined, atg_info) -> str:
+    parts = []
+    for n, s in sorted(refined.items()):
+        base = main.get(n)
+        info = atg_info.get(f"refined_n{n}", {})
+        if base:
+            parts.append(f"n={n}: mean error {base['mean_error_m'] * 1000:.1f} → {s['mean_error_m'] * 1000:.1f} mm "
+                         f"(demo loss {info.get('loss_before_m2', float('nan')):.2e} → "
+                         f"{info.get('loss_after_m2', float('nan')):.2e} m², max offset change "
+                         f"{info.get('offset_change_m', float('nan')) * 1000:.2f} mm)")
+    return "; ".join(parts)

@@ -1,0 +1,48 @@
+# Socket placement (ratchet paper 000 §IV-C/D): accuracy vs number of demonstrations (Fig. 11) and
+# distilled vs single-demonstration ATGs (Table II). Mirrors atgjax.studies.socket_config.default_config()
+# key for key; units in the key names (_m metres, _rad radians, _px pixels, _deg degrees).
+# Run: atgjax run configs/socket_placement.yaml --out results/socket_placement
+experiment: socket_placement
+seed: 0
+scene: {name: socket_placement}
+grid:
+  r_xy_m:
+  - [0.0, 0.0]
+  - [0.02, 0.0]
+  - [0.0, 0.02]
+  - [-0.02, 0.0]
+  - [0.0, -0.02]
+  r_theta_rad: [-0.2, -0.1, 0.0, 0.1, 0.2]
+  b_xy_m:
+  - [0.0, 0.0]
+  - [0.03, 0.0]
+  - [0.0, 0.03]
+  - [-0.03, 0.0]
+  - [0.0, -0.03]
+  max_trials: null
+demos:
+  pool_size: 5
+  n_demos: [1, 2, 3, 4, 5]
+  seed: 1000
+  r_xy_radius_m: 0.025
+  r_theta_range_rad: 0.25
+  b_xy_radius_m: 0.04
+  table2_pair: [0, 1]
+  approach_height_m: 0.01
+  press_m: 0.003
+camera: {name: overhead, fovy_deg: 30.0, width_px: 99, height_px: 99}
+vision:
+  arch: caffenet
+  weights: null
+  n_per_layer: [3, 3, 3]
+clusters: {max_clusters: 2, distance_m: 0.03, ransac_iters: 64, ransac_threshold_m: 0.005,
+  dilate_px: 2}
+action: {n_pairs: 1, stability_tol_m: 0.05}
+controller: {max_iterations: 2, converged_m: 0.002, gain: 1.0, move_steps: 50, seat_rollouts: 2}
+metric: {seated_tol_m: 0.002}
+refine:
+  enabled: true
+  steps: 100
+  learning_rate: 0.002
+  n_demos: [2, 3, 4, 5]
+run: {chunk_trials: 5, progress: true, resume: true}
