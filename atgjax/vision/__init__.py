@@ -64,3 +64,6 @@ from atgjax.vision.guided import guided_backprop_window, guided_relu, layer_wind
 from atgjax.vision.hierarchical import hierarchical_features, num_features  # noqa: E402
 
 __all__ += ["guided_backprop_window", "guided_relu", "hierarchical_features", "layer_window_vjp", "num_features"]
+from atgjax.vision.hierarchical import guided_map, layer_masks, masked_activations, receptive_field_grid  # noqa: E402
+
+__all__ += ["guided_map", "layer_masks", "masked_activations", "receptive_field_grid"]

@@ -214,6 +214,83 @@ def _check_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask):
         raise ValueError(f"n_per_layer: a conv3 level needs a conv4 level, got {n_per_layer!r}")
 
 
+def _trace(params, rgb, mask, n_per_layer, arch, crop):
+    """Masked forward, tree trace and guided-backprop pixels; a dict with ids, level, response, uv, mass,
+    units (K, 2) (each feature's lowest unit on its layer's grid) and the forward tensors."""
+    n5, n4, n3 = (int(n) for n in n_per_layer)
+    x = preprocess(rgb, arch)[0]
+    acts, layer_mask = masked_activations(params, x, mask, arch)
+    inputs = [x] + [acts[name] for name in CONV_LAYERS[:-1]]
+    outputs = [acts[name] for name in CONV_LAYERS]
+    masks = [layer_mask[name] for name in CONV_LAYERS]
+
+    # conv5 level.
+    a5 = acts["conv5"]
+    score5 = jnp.sum(jnp.log1p(a5), axis=(0, 1))
+    _, f5 = jax.lax.top_k(score5, n5)
+    f5 = f5.astype(jnp.int32)
+    u5, r5 = jax.vmap(_argmax_2d)(jnp.moveaxis(a5[:, :, f5], -1, 0))  # (n5, 2), (n5,)
+
+    ids = [jnp.stack([f5, -jnp.ones_like(f5), -jnp.ones_like(f5)], -1)]
+    levels = [jnp.full((n5,), 5, jnp.int32)]
+    responses = [r5]
+    units = [u5]
+    uvs, masses = [], []
+    uv, mass = _localize(params, arch, inputs, outputs, masks, 5, u5, f5, crop)
+    uvs.append(uv), masses.append(mass)
+
+    if n4 > 0:
+        f4, u4, r4 = _trace_down(params, arch, "conv5", acts["conv4"], acts["conv5"], u5, f5, r5, masks[4], n4, crop)
+        f4f, u4f, r4f = f4.reshape(-1), u4.reshape(-1, 2), r4.reshape(-1)
+        par5 = jnp.repeat(f5, n4)
+        ids.append(jnp.stack([par5, f4f, -jnp.ones_like(f4f)], -1))
+        levels.append(jnp.full((n5 * n4,), 4, jnp.int32))
+        responses.append(r4f)
+        units.append(u4f)
+        uv, mass = _localize(params, arch, inputs, outputs, masks, 4, u4f, f4f, crop)
+        uvs.append(uv), masses.append(mass)
+        if n3 > 0:
+            f3, u3, r3 = _trace_down(params, arch, "conv4", acts["conv3"], acts["conv4"], u4f, f4f, r4f, masks[3],
+                                     n3, crop)
+            f3f, u3f, r3f = f3.reshape(-1), u3.reshape(-1, 2), r3.reshape(-1)
+            ids.append(jnp.stack([jnp.repeat(par5, n3), jnp.repeat(f4f, n3), f3f], -1))
+            levels.append(jnp.full((n5 * n4 * n3,), 3, jnp.int32))
+            responses.append(r3f)
+            units.append(u3f)
+            uv, mass = _localize(params, arch, inputs, outputs, masks, 3, u3f, f3f, crop)
+            uvs.append(uv), masses.append(mass)
+
+    ids = jnp.concatenate(ids).astype(jnp.int32)
+    level = jnp.concatenate(levels)
+    response = jnp.concatenate(responses).astype(jnp.float32)
+    uv = jnp.concatenate(uvs).astype(jnp.float32)
+    mass = jnp.concatenate(masses)
+
+    return dict(ids=ids, level=level, response=response, uv=uv, mass=mass, units=jnp.concatenate(units),
+                inputs=inputs, outputs=outputs, masks=masks)
+
+
+def guided_map(params: Mapping, rgb: jax.Array, mask: jax.Array, slot: int, n_per_layer=(3, 3, 3),
+               arch: str = "caffenet") -> jax.Array:
+    """Guided-backpropagation map of feature `slot` (paper 000 Fig. 7): (H, W) Σ_colour |∂unit/∂image|.
+
+    Recomputes the trace of `hierarchical_features` (same arguments) and back-propagates the slot's lowest
+    unit to the image; zero outside the unit's receptive field.
+    """
+    n5, n4, _ = (int(n) for n in n_per_layer)
+    slot = int(slot)
+    if not 0 <= slot < num_features(n_per_layer):
+        raise ValueError(f"slot: expected 0 <= slot < {num_features(n_per_layer)}, got {slot}")
+    level = 5 if slot < n5 else (4 if slot < n5 + n5 * n4 else 3)  # breadth-first slot order
+    mask = jnp.asarray(mask, jnp.float32)
+    tr = _trace(params, rgb, mask, n_per_layer, arch, True)
+    channel = tr["ids"][slot, 5 - level]
+    start, grad = guided_backprop_window(params, arch, tr["inputs"], tr["masks"], level, tr["units"][slot],
+                                         channel, outputs=tr["outputs"])
+    w = jnp.sum(jnp.abs(grad), axis=-1)
+    return jax.lax.dynamic_update_slice(jnp.zeros(rgb.shape[:2], jnp.float32), w, (start[0], start[1]))
+
+
 def hierarchical_features(
     params: Mapping,
     rgb: jax.Array,
@@ -252,52 +329,9 @@ def hierarchical_features(
       TypeError: `camera` is not a `Camera`.
     """
     _check_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask)
-    n5, n4, n3 = (int(n) for n in n_per_layer)
     mask = jnp.asarray(mask, jnp.float32)
-    x = preprocess(rgb, arch)[0]
-    acts, layer_mask = masked_activations(params, x, mask, arch)
-    inputs = [x] + [acts[name] for name in CONV_LAYERS[:-1]]
-    outputs = [acts[name] for name in CONV_LAYERS]
-    masks = [layer_mask[name] for name in CONV_LAYERS]
-
-    # conv5 level.
-    a5 = acts["conv5"]
-    score5 = jnp.sum(jnp.log1p(a5), axis=(0, 1))
-    _, f5 = jax.lax.top_k(score5, n5)
-    f5 = f5.astype(jnp.int32)
-    u5, r5 = jax.vmap(_argmax_2d)(jnp.moveaxis(a5[:, :, f5], -1, 0))  # (n5, 2), (n5,)
-
-    ids = [jnp.stack([f5, -jnp.ones_like(f5), -jnp.ones_like(f5)], -1)]
-    levels = [jnp.full((n5,), 5, jnp.int32)]
-    responses = [r5]
-    uvs, masses = [], []
-    uv, mass = _localize(params, arch, inputs, outputs, masks, 5, u5, f5, crop)
-    uvs.append(uv), masses.append(mass)
-
-    if n4 > 0:
-        f4, u4, r4 = _trace_down(params, arch, "conv5", acts["conv4"], acts["conv5"], u5, f5, r5, masks[4], n4, crop)
-        f4f, u4f, r4f = f4.reshape(-1), u4.reshape(-1, 2), r4.reshape(-1)
-        par5 = jnp.repeat(f5, n4)
-        ids.append(jnp.stack([par5, f4f, -jnp.ones_like(f4f)], -1))
-        levels.append(jnp.full((n5 * n4,), 4, jnp.int32))
-        responses.append(r4f)
-        uv, mass = _localize(params, arch, inputs, outputs, masks, 4, u4f, f4f, crop)
-        uvs.append(uv), masses.append(mass)
-        if n3 > 0:
-            f3, u3, r3 = _trace_down(params, arch, "conv4", acts["conv3"], acts["conv4"], u4f, f4f, r4f, masks[3],
-                                     n3, crop)
-            f3f, u3f, r3f = f3.reshape(-1), u3.reshape(-1, 2), r3.reshape(-1)
-            ids.append(jnp.stack([jnp.repeat(par5, n3), jnp.repeat(f4f, n3), f3f], -1))
-            levels.append(jnp.full((n5 * n4 * n3,), 3, jnp.int32))
-            responses.append(r3f)
-            uv, mass = _localize(params, arch, inputs, outputs, masks, 3, u3f, f3f, crop)
-            uvs.append(uv), masses.append(mass)
-
-    ids = jnp.concatenate(ids).astype(jnp.int32)
-    level = jnp.concatenate(levels)
-    response = jnp.concatenate(responses).astype(jnp.float32)
-    uv = jnp.concatenate(uvs).astype(jnp.float32)
-    mass = jnp.concatenate(masses)
+    tr = _trace(params, rgb, mask, n_per_layer, arch, crop)
+    ids, level, response, uv, mass = tr["ids"], tr["level"], tr["response"], tr["uv"], tr["mass"]
 
     points, depth_ok = depth_to_points(jnp.asarray(depth, jnp.float32), camera)
     pm = (mask > 0.5) if point_mask is None else (jnp.asarray(point_mask) > 0.5)
