@@ -87,7 +87,7 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
         t_kern = time_fn(lambda: block(kernel_scores(stack, memory)), repeats=5)
         dz = describe(obs)
         z = {"keys": np.asarray(dz.keys), "feat": np.asarray(dz.feat, np.float64)}
-        mem_np = {"keys": np.asarray(memory[0].keys), "feat": np.asarray(memory[0].feat, np.float64)}
+        mem_np = {"keys": np.asarray(memory[0].keys).T, "feat": np.moveaxis(np.asarray(memory[0].feat, np.float64), -1, 0)}
         ref_out = numpy_kernel_scores(z, mem_np)
         np.testing.assert_allclose(np.asarray(kernel_scores(stack, memory))[0], ref_out, rtol=2e-3, atol=2e-3)
         t_ref = time_fn(lambda: numpy_kernel_scores(z, mem_np), repeats=3 if quick else 5)

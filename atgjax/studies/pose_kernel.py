@@ -31,42 +31,58 @@ def _pow(a, beta):
     return jnp.where(pos, jnp.exp(beta * jnp.log(jnp.where(pos, a, 1.0))), 0.0)
 
 
-def kernel_pair_score(z, x, beta, c_q, w_q, alpha_floor=1e-6):
-    """Kernel score of observation descriptors `z` (Kz) against aspect descriptors `x` (Kx); () float."""
+def kernel_bank_scores(z, x, x_valid, beta, c_q, w_q, alpha_floor=1e-6):
+    """Kernel scores of one observation against every memory aspect, the memory axis A LAST (vectorizes).
+
+    Args:
+      z: observation `Descriptors`: keys (Kz,), feat (Kz, 4) [r, x, y, z] (camera frame, metres).
+      x: memory `Descriptors`, bank-last: keys (Kx, A), feat (Kx, 4, A).
+      x_valid: (A,) bool slots in use.
+      beta, c_q, w_q: () GGD shape, pose scale (metres), pose weight.
+
+    Returns:
+      (A,) float scores, -inf for unused slots.
+    """
     zk, xk = z.keys, x.keys
-    eq = (zk[:, None] == xk[None, :]) & (zk[:, None] >= 0)
-    matched_z = jnp.any(eq, axis=1)
-    matched_x = jnp.any(eq, axis=0)
-    x_at_z = jnp.sum(jnp.where(eq[:, :, None], x.feat[None, :, :], 0.0), axis=1)  # (Kz, 4)
+    eq = (zk[:, None, None] == xk[None, :, :]) & (zk[:, None, None] >= 0)  # (Kz, Kx, A)
+    matched_z = jnp.any(eq, axis=1)  # (Kz, A)
+    matched_x = jnp.any(eq, axis=0)  # (Kx, A)
+    # tuples are unique within an aspect, so this sum picks the matched aspect values (0 where unmatched)
+    x_at_z = jnp.einsum("zka,kfa->zfa", eq.astype(x.feat.dtype), x.feat, precision=jax.lax.Precision.HIGHEST)
     valid_z, valid_x = zk >= 0, xk >= 0
-    rz, rx_m, rx = z.feat[:, 0], x_at_z[:, 0], x.feat[:, 0]
+    rz, rx_m, rx = z.feat[:, 0][:, None], x_at_z[:, 0, :], x.feat[:, 0, :]
     t_obs = -_pow(jnp.abs(rx_m - rz) / jnp.maximum(rx_m + rz, alpha_floor), beta)  # missing r^x = 0 -> -1
     t_x = -_pow(jnp.abs(rx) / jnp.maximum(rx, alpha_floor), beta)  # aspect-only: missing r^z = 0 -> -1
-    n_r = jnp.sum(valid_z) + jnp.sum(valid_x & ~matched_x)
-    s_r = jnp.sum(jnp.where(valid_z, t_obs, 0.0)) + jnp.sum(jnp.where(valid_x & ~matched_x, t_x, 0.0))
+    only_x = valid_x & ~matched_x
+    n_r = jnp.sum(valid_z) + jnp.sum(only_x, axis=0)
+    s_r = jnp.sum(jnp.where(valid_z[:, None], t_obs, 0.0), axis=0) + jnp.sum(jnp.where(only_x, t_x, 0.0), axis=0)
     log_r = jnp.where(n_r > 0, s_r / jnp.maximum(n_r, 1), 0.0)
 
-    delta = jnp.where(matched_z[:, None], z.feat[:, 1:] - x_at_z[:, 1:], 0.0)  # q^x - q^z = delta_j - delta_i
+    # q^x - q^z over the pair (i, j) = delta_j - delta_i with delta = xyz^z - xyz^x of a matched tuple.
+    delta = jnp.where(matched_z[:, None, :], z.feat[:, 1:, None] - x_at_z[:, 1:, :], 0.0)  # (Kz, 3, A)
     kz = zk.shape[0]
-    pair = jnp.asarray(np.triu(np.ones((kz, kz), bool), k=1)) & matched_z[:, None] & matched_z[None, :]
-    s_q = jnp.sum(jnp.where(pair[:, :, None], _pow(jnp.abs(delta[:, None, :] - delta[None, :, :]) / c_q, beta), 0.0))
-    n_q = 3 * jnp.sum(pair)
+    upper = jnp.asarray(np.triu(np.ones((kz, kz), bool), k=1))
+    pair = upper[:, :, None] & matched_z[:, None, :] & matched_z[None, :, :]  # (Kz, Kz, A)
+    terms = _pow(jnp.abs(delta[:, None] - delta[None, :]) / c_q, beta)  # (Kz, Kz, 3, A)
+    s_q = jnp.sum(jnp.where(pair[:, :, None, :], terms, 0.0), axis=(0, 1, 2))
+    n_q = 3 * jnp.sum(pair, axis=(0, 1))
     log_q = jnp.where(n_q > 0, -s_q / jnp.maximum(n_q, 1), 0.0)
-    return log_r + w_q * log_q
+    return jnp.where(x_valid, log_r + w_q * log_q, -jnp.inf)
 
 
 def memory_descriptors(aspects):
-    """Stack the `Descriptors` of A memory aspects (equal K) on a leading axis: (Descriptors (A, ...), valid (A,))."""
+    """The memory for the kernel: (Descriptors bank-last -- keys (K, A), feat (K, 4, A), ... --, valid (A,)).
+
+    All aspects must have the same K (as the feature extractor gives them).
+    """
     desc = [describe(a) for a in aspects]
-    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *desc)
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs, axis=-1), *desc)
     return stacked, jnp.ones((len(desc),), bool)
 
 
 def kernel_scores_one(obs, slots, slot_valid, beta, c_q, w_q):
-    """(A,) kernel score of one observation `Aspect` against memory `Descriptors` with a leading A axis."""
-    z = describe(obs)
-    s = jax.vmap(kernel_pair_score, in_axes=(None, 0, None, None, None))(z, slots, beta, c_q, w_q)
-    return jnp.where(slot_valid, s, -jnp.inf)
+    """(A,) kernel score of one observation `Aspect` against bank-last memory `Descriptors`."""
+    return kernel_bank_scores(describe(obs), slots, slot_valid, beta, c_q, w_q)
 
 
 @jax.jit
