@@ -1,6 +1,7 @@
 # Socket placement (ratchet paper 000 §IV-C/D): accuracy vs number of demonstrations (Fig. 11) and
 # distilled vs single-demonstration ATGs (Table II). Mirrors atgjax.studies.socket_config.default_config()
-# key for key; units in the key names (_m metres, _rad radians, _px pixels, _deg degrees).
+# key for key (comments on every knob there); units in the key names (_m metres, _rad radians, _px pixels).
+# vision.n_per_layer [8, 0, 0]: conv5-only features because the embedded weights are untrained (see the code).
 # Run: atgjax run configs/socket_placement.yaml --out results/socket_placement
 experiment: socket_placement
 seed: 0
@@ -34,10 +35,10 @@ camera: {name: overhead, fovy_deg: 30.0, width_px: 99, height_px: 99}
 vision:
   arch: caffenet
   weights: null
-  n_per_layer: [3, 3, 3]
+  n_per_layer: [8, 0, 0]
 clusters: {max_clusters: 2, distance_m: 0.03, ransac_iters: 64, ransac_threshold_m: 0.005,
   dilate_px: 2}
-action: {n_pairs: 1, stability_tol_m: 0.05}
+action: {n_pairs: 5, stability_tol_m: 0.05}
 controller: {max_iterations: 2, converged_m: 0.002, gain: 1.0, move_steps: 50, seat_rollouts: 2}
 metric: {seated_tol_m: 0.002}
 refine:

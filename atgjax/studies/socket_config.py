@@ -47,7 +47,10 @@ def default_config() -> dict[str, Any]:
         "vision": {
             "arch": "caffenet",
             "weights": None,  # null = the embedded/bundled weights resolved by atgjax.vision.resolve_weights
-            "n_per_layer": [3, 3, 3],  # N5, N4, N3 (000/001: 3, 3, 3 -> 39 features)
+            # N5, N4, N3. The papers use (3, 3, 3) with trained weights. With the embedded UNTRAINED weights the
+            # conv4/conv3 tuples do not repeat across scenes (measured: no pair re-found), conv5 tuples do, so
+            # the default traces 8 conv5 features; pass [3, 3, 3] together with a trained weights file.
+            "n_per_layer": [8, 0, 0],
         },
         "clusters": {
             "max_clusters": 2,  # tool-in-hand and bolt platform (largest first)
@@ -57,7 +60,7 @@ def default_config() -> dict[str, Any]:
             "dilate_px": 2,  # mask dilation (001 §III-A: keep the boundary)
         },
         "action": {
-            "n_pairs": 1,  # a_VV: top-N (tool feature, target feature) pairs kept (000 §III-C2)
+            "n_pairs": 5,  # a_VV: top-N (tool feature, target feature) pairs kept (000 §III-C2)
             "stability_tol_m": 0.05,  # a tool feature is "held rigidly" if it moves less than this in the hand
         },
         "controller": {
