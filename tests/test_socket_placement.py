@@ -64,3 +64,83 @@ def test_config_rejects_unknown_and_bad_values():
         socket_config.resolve_config({"grid": {"nope": 1}})
     with pytest.raises(ValueError, match="n_demos"):
         socket_config.resolve_config({"demos": {"n_demos": [0, 6]}})
+
+
+# --- end to end at toy size (one shared run; compiles are cached across the tests of this module) ---
+
+TOY = {
+    "grid": {"max_trials": 2},
+    "demos": {"pool_size": 2, "n_demos": [1, 2]},
+    "controller": {"max_iterations": 1},
+    "refine": {"enabled": True, "steps": 3, "n_demos": [2]},
+    "run": {"chunk_trials": 2, "progress": False},
+}
+
+
+@pytest.fixture(scope="module")
+def toy_run(tmp_path_factory):
+    from atgjax.studies.socket_placement import run_from_config
+
+    out = tmp_path_factory.mktemp("sp_toy")
+    return out, run_from_config({"experiment": "socket_placement", **TOY}, out)
+
+
+def test_toy_run_writes_every_output(toy_run):
+    out, summary = toy_run
+    for name in ("results.csv", "summary.json", "accuracy_vs_demos.png", "report.md", "run_state.json"):
+        assert (out / name).is_file(), name
+    rows = results.read_csv(out / "results.csv")
+    assert sorted({r["n_demos"] for r in rows}) == [1, 2] and len(rows) == 4
+    assert all(np.isfinite(r["socket_error_m"]) and r["socket_error_m"] >= 0 for r in rows)
+    assert "headline" in summary and set(summary["table2"]) == {"distilled", "single_1", "single_2"}
+    assert summary["weights"]["sha256"]
+
+
+def test_same_seed_same_results_and_resume(toy_run, tmp_path):
+    from atgjax.studies.socket_placement import run_from_config
+
+    out, _ = toy_run
+    again = tmp_path / "again"
+    run_from_config({"experiment": "socket_placement", **TOY}, again)
+    assert (again / "results.csv").read_text() == (out / "results.csv").read_text()
+    # A restart over a finished folder resumes every trial (nothing lost, same file).
+    store = results.TrialStore(again, socket_config.config_fingerprint(socket_config.resolve_config(
+        {"experiment": "socket_placement", **TOY})))
+    assert store.resumed == len(results.read_csv(out / "results.csv")) + len(results.read_csv(out / "results_single_demo2.csv")) \
+        + len(results.read_csv(out / "results_refined.csv"))
+
+
+def test_demo_own_pose_reaches_small_error(toy_run):
+    """Zero perturbation relative to the demonstration: the single-demo ATG replays its own demonstration."""
+    from atgjax.studies.socket_demos import learn_policy, record_demonstrations
+    from atgjax.studies.socket_placement import build_sim
+
+    cfg = socket_config.resolve_config({"experiment": "socket_placement", **TOY})
+    sim, _ = build_sim(cfg)
+    perts = grid.sample_demo_perturbations(2, cfg["demos"]["seed"], cfg["demos"]["r_xy_radius_m"],
+                                           cfg["demos"]["r_theta_range_rad"], cfg["demos"]["b_xy_radius_m"])
+    demos, _ = record_demonstrations(sim, perts, 2, cfg["demos"]["approach_height_m"], cfg["demos"]["press_m"])
+    policy, _, _ = learn_policy(demos[:1], cfg["action"]["n_pairs"], 4, cfg["action"]["stability_tol_m"])
+    out = sim.run_trials(sim.make(np.repeat(perts[:1], 2, axis=0)), policy)
+    assert out["edge_ok"].all()
+    assert np.all(out["socket_error_m"] < 0.01)  # vs ~0.05 m with no action
+
+
+def test_notebook_runs_at_toy_size(toy_run, tmp_path):
+    import json
+    from pathlib import Path
+
+    import nbformat
+    from nbclient import NotebookClient
+
+    repo = Path(__file__).resolve().parents[1]
+    nb = nbformat.read(repo / "experiments" / "socket_placement.ipynb", as_version=4)
+    for cell in nb.cells:
+        if cell.cell_type == "code" and "OVERRIDES = {}" in cell.source:
+            cell.source = cell.source.replace("OVERRIDES = {}", "OVERRIDES = " + json.dumps(TOY).replace("false", "False").replace("true", "True"))
+    import os
+
+    os.environ["ATGJAX_REPO"] = str(repo)
+    os.environ["ATGJAX_NB_OUT"] = str(tmp_path / "nb")
+    NotebookClient(nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    assert (tmp_path / "nb" / "accuracy_vs_demos.png").is_file()
