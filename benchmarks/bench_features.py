@@ -8,9 +8,10 @@ written the way a user would (`benchmarks/_torch_trace.py`: autograd, one backwa
 `autograd.Function`), same device, same run. Inputs are synthetic (smooth random colour blobs, an elliptic
 object mask, a tilted depth plane) and the weights the seeded default initialization.
 
-Batches 1, 16, 125 (`--quick`: 131² views, batch 1 and 2, fewer repeats, to stay near a minute on 2 cores). On the CPU the reference is skipped at batch 125
-(minutes per call). Goals (issue 3): GPU ≥ 10x PyTorch, ≤ 2 ms per image at batch 1, ≥ 10,000 images/s at
-batch 125; 2-core CPU ≤ 0.5 s per image.
+Batches 1, 16, 125 (`--quick`: 131² views, batch 1 and 2, fewer repeats, to stay near a minute on 2 cores).
+On the CPU the full run stops at batch 16, the whole-grid variant runs at batch 1 only and the reference at batch 1 and 2 (it takes seconds per
+image there). Goals (issue 3): GPU ≥ 10x PyTorch, ≤ 2 ms per image at batch 1, ≥ 10,000 images/s at batch 125;
+2-core CPU ≤ 0.5 s per image.
 """
 
 from __future__ import annotations
@@ -52,8 +53,8 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
     from atgjax.vision.hierarchical import hierarchical_features, masked_activations
 
     on_cpu = device_name() == "cpu"
-    batches = (1, 2) if quick else (1, 16, 125)
-    repeats = 2 if quick else 10
+    batches = (1, 2) if quick else ((1, 16) if on_cpu else (1, 16, 125))
+    repeats = 2 if quick else (3 if on_cpu else 10)
     size = 131 if quick else 227
     params = init_params(jax.random.key(0), "caffenet", include_fc=False)
     camera = Camera.from_fovy(45.0, size, size)
@@ -82,7 +83,7 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
         rgb_j, depth_j, mask_j = jnp.asarray(rgb), jnp.asarray(depth), jnp.asarray(mask)
         results = {}
         for crop in (True, False):
-            if crop is False and ((batch > 16 and on_cpu) or (quick and batch > 1)):
+            if crop is False and batch > 1 and (on_cpu or quick):
                 continue  # whole-grid mode on 2 CPU cores at large batches: minutes, and not the fast path
             fn = ours[crop]
             t = time_fn(lambda: block(fn(rgb_j, depth_j, mask_j)), repeats=repeats, warmup=1)
@@ -90,7 +91,7 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
         hf = ours[True](rgb_j, depth_j, mask_j)
         ref = None
         agree = None
-        if torch_run is not None and not (on_cpu and batch > 16):
+        if torch_run is not None and not (on_cpu and batch > 2):
             x = preprocess(rgb_j, "caffenet")
             lm = jax.vmap(lambda xi, mi: masked_activations(params, xi, mi, "caffenet")[1])(x, mask_j)
             imgs = torch.from_numpy(np.asarray(x).transpose(0, 3, 1, 2).copy()).to(torch_device)

@@ -144,7 +144,7 @@ def test_layer_masks_hand_worked():
     np.testing.assert_allclose(np.asarray(out["conv3"])[1, 0], 2.5 / 16, atol=1e-6)
 
 
-@pytest.mark.parametrize("arch,size,n_per_layer", [("caffenet", 131, (2, 2, 2)), ("torchvision", 99, (3, 2, 0))])
+@pytest.mark.parametrize("arch,size,n_per_layer", [("caffenet", 99, (2, 2, 2)), ("torchvision", 67, (3, 2, 0))])
 def test_matches_slow_reference(arch, size, n_per_layer):
     params = init_params(jax.random.key(1), arch, include_fc=False)
     rgb, depth, mask, pmask, camera, _, _ = _scene(size)

@@ -32,11 +32,10 @@ from collections.abc import Mapping
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from atgjax.geometry.camera import Camera, depth_to_points
 from atgjax.utils.checks import check_array
-import numpy as np
-
 from atgjax.vision.alexnet import CONV_LAYERS, arch_spec, conv_layer
 from atgjax.vision.features_types import HierarchicalFeatures
 from atgjax.vision.guided import guided_backprop_window, layer_window_vjp
