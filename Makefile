@@ -6,7 +6,7 @@ CONFIG ?= configs/socket_placement.yaml
 OUT ?= results/socket_placement
 export MUJOCO_GL ?= egl
 
-.PHONY: setup setup-dev run test bench clean
+.PHONY: setup setup-dev sysdeps run test bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -16,7 +16,15 @@ $(VENV)/.installed: $(BIN)/python pyproject.toml
 	$(BIN)/pip install -q -e .
 	touch $@
 
-$(VENV)/.installed-dev: $(VENV)/.installed
+# open3d (the reference for our RANSAC / clustering tests) needs the system's libusb-1.0.
+sysdeps:
+	@if ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0; then \
+	  if command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ]; then \
+	    echo "installing libusb-1.0-0 for open3d"; apt-get update -qq && apt-get install -y -qq libusb-1.0-0; \
+	  else echo "warning: open3d needs libusb-1.0 (Debian/Ubuntu: sudo apt-get install libusb-1.0-0)"; fi; \
+	fi
+
+$(VENV)/.installed-dev: $(VENV)/.installed | sysdeps
 	$(BIN)/pip install -q -e ".[dev]"
 	# PyTorch is the reference network for tests and benchmarks (never a runtime dependency).
 	$(BIN)/pip install -q torch==2.13.0
