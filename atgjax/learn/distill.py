@@ -137,7 +137,7 @@ def _vv_demo_arrays(demo: Demonstration, t: int, stability_tol_m: float):
     tool = nodes.src
     disp, reobserved = select.tool_stability(
         b.feature_ids[tool], b.feature_xyz[tool], b.feature_valid[tool],
-        _np(a.feature_ids).reshape(-1, 3), _np(a.feature_xyz).reshape(-1, 3), _np(a.feature_valid).reshape(-1),
+        _np(a.feature_ids[nodes.dst]), _np(a.feature_xyz[nodes.dst]), _np(a.feature_valid[nodes.dst]),
         pb, rb, pa, ra)
     disp, reobserved = _np(disp), _np(reobserved)
     stable = _np(b.feature_valid[tool]) & (disp <= stability_tol_m)
@@ -188,6 +188,8 @@ def learn_visual_visual(
       stability_tol_m: a tool feature counts as rigidly held if its hand-frame displacement between the
         keyframes before and after the action is at most this (metres). Features not re-observed after the
         action are admitted unverified, provided some re-observed tool feature is stable (or none is re-observed).
+        Tool features are re-matched only within the tool's cluster after the action (`StepNodes.dst`): the same
+        tuple on the target (e.g. the bolt plate) must not count as the tool feature having moved.
       converge_tol_m, max_repeats: stored on the action (how it is repeated until convergence, 000 §III-A5c).
 
     Returns:
