@@ -66,6 +66,11 @@ def stacked_aspect(d):
 # ---------------------------------------------------------------- references (ICRA'17 eqs. 1-8)
 
 BETA, C_Q, C_L, C_F, EPS = 0.1, 0.1, 0.1, 1.0, 1e-6
+EMPTY = 10.0  # an empty pose / location / force set scores GGD(EMPTY * alpha; alpha) (see atgjax.aspects.likelihood)
+
+
+def _empty(alpha):
+    return -(EMPTY ** BETA) - math.log(2.0 * alpha * math.gamma(1.0 / BETA) / BETA)
 
 
 def _numpy_prepare(d):
@@ -108,12 +113,14 @@ def numpy_loglik(obs, bank, chunk=1024):
         s_q = ((d ** BETA).sum(2) * pm).sum(1)
         n_m = m.sum(1)
         n_q = 3 * (n_m * (n_m - 1) // 2)
-        log_q = np.where(n_q > 0, (-s_q - n_q * (log_zu + math.log(C_Q))) / np.maximum(n_q, 1), 0.0)
+        log_q = np.where(n_q > 0, (-s_q - n_q * (log_zu + math.log(C_Q))) / np.maximum(n_q, 1), _empty(C_Q))
         lx = lx_all[s:s + chunk]
         has_l = (vz.sum() > 0) & (vx.sum(1) > 0)
-        log_l = np.where(has_l, -((np.abs(lx - lz[None]) / C_L) ** BETA).mean(1) - (log_zu + math.log(C_L)), 0.0)
+        log_l = np.where(has_l, -((np.abs(lx - lz[None]) / C_L) ** BETA).mean(1) - (log_zu + math.log(C_L)),
+                         _empty(C_L))
         fx, fvx = fx_all[s:s + chunk], fvx_all[s:s + chunk]
-        log_f = np.where(fvx & fvz, -((np.abs(fx - fz[None]) / C_F) ** BETA).mean(1) - (log_zu + math.log(C_F)), 0.0)
+        log_f = np.where(fvx & fvz, -((np.abs(fx - fz[None]) / C_F) ** BETA).mean(1) - (log_zu + math.log(C_F)),
+                         np.where(fvx | fvz, _empty(C_F), 0.0))
         out.append(log_r + log_q + log_l + log_f)
     return np.concatenate(out)
 
@@ -151,10 +158,12 @@ def python_loglik(obs_dict, bank_dicts):
         common = [t for t in rz if t in rx]
         pose = [ggd((px[a][c] - px[b][c]) - (pz[a][c] - pz[b][c]), C_Q)
                 for a, b in combinations(common, 2) for c in range(3)]
-        total += sum(pose) / len(pose) if pose else 0.0
+        total += sum(pose) / len(pose) if pose else _empty(C_Q)
         total += sum(ggd(x - z, C_L) for x, z in zip(lx, lz)) / len(lz)
         if fx is not None and fz is not None:
             total += sum(ggd(x - z, C_F) for x, z in zip(fx, fz)) / 3.0
+        elif fx is not None or fz is not None:
+            total += _empty(C_F)
         out.append(total)
     return np.asarray(out)
 
@@ -185,7 +194,8 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
         ours_val = np.asarray(log_likelihood(obs, bank), np.float64)
         ref, err = None, None
         if not (quick and n > 10_000):
-            ref = time_fn(lambda: numpy_loglik(obs_np, bank_np), repeats=3 if n >= 10_000 else 10, warmup=1)
+            ref = time_fn(lambda: numpy_loglik(obs_np, bank_np), repeats=1 if n >= 100_000 else (3 if n >= 10_000 else 10),
+                          warmup=1)
             ref_val = numpy_loglik(obs_np, bank_np)
             err = float(np.max(np.abs(ours_val - ref_val) / np.abs(ref_val)))
         cases.append(case("loglik_vs_numpy", n, ours, "numpy_vectorized", ref, bank_build_s=build_s,

@@ -34,24 +34,28 @@ def drill_graph():
     return drill_construction(grasp, reset)[0]
 
 
+N_ACTIONS = 101  # distinct a_RP offsets dx in [0, 0.1] m shared by the synthetic edges (fast to build)
+
+
 def synthetic_graph(n_nodes: int, seed: int = 0):
     from atgjax.graph import ATG
 
     rng = np.random.default_rng(seed)
+    pool = [_rp(float(dx)) for dx in np.linspace(0.0, 0.1, N_ACTIONS)]
     g = ATG(f"synthetic{n_nodes}")
     chain_len = 5
     n_chains = n_nodes // chain_len
     for c in range(n_chains):
         ids = [g.add_node(atg_id=c, cluster_id=c % N_CLUSTERS) for _ in range(chain_len)]
         for a, b in zip(ids[:-1], ids[1:]):
-            g.add_edge(a, b, _rp(float(rng.uniform(0.0, 0.1))))
+            g.add_edge(a, b, pool[int(rng.integers(0, N_ACTIONS))])
     for c in range(n_chains):
         other = int(rng.integers(0, n_chains))
         if other != c:
             g.add_equivalence(c * chain_len + chain_len - 1, other * chain_len)
     for _ in range(n_nodes):
         s, d = rng.integers(0, g.num_nodes, 2)
-        g.add_edge(int(s), int(d), _rp(float(rng.uniform(0.0, 0.1))), cost=float(rng.uniform(1.0, 3.0)))
+        g.add_edge(int(s), int(d), pool[int(rng.integers(0, N_ACTIONS))], cost=float(rng.uniform(1.0, 3.0)))
     return g
 
 
@@ -80,7 +84,11 @@ class ReferencePlanner:
         self.src = np.array([e.src for e in g.edges])
         self.dst = np.array([e.dst for e in g.edges])
         self.kind = np.array([e.kind for e in g.edges])
-        self.params = np.stack([np.asarray(as_arrays(e.action).param_vector()) for e in g.edges])
+        theta = {}  # one parameter vector per distinct action object (edges share them)
+        for e in g.edges:
+            if id(e.action) not in theta:
+                theta[id(e.action)] = np.asarray(as_arrays(e.action).param_vector())
+        self.params = np.stack([theta[id(e.action)] for e in g.edges])
         self.sigma = sigma
         self.graph = nx.MultiDiGraph()
         self.graph.add_nodes_from(range(self.n))

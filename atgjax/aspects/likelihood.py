@@ -25,10 +25,12 @@ never -inf. The appearance union is empty only when both sides have no feature (
 GGD(y; mu=0, alpha, beta) = exp(-(|y|/alpha)^beta) / Z, Z(alpha, beta) = 2 alpha Gamma(1/beta) / beta (eq. 4).
 `alpha_floor` (default 1e-6) keeps alpha > 0 when both responses are 0.
 
-Implementation: one observation against all C slots at once, bank axis last, elementwise over C
-(`_bank_log_likelihood`); tuple matching by an id-equality matrix (Kz x Kx) per slot; the pairs by
-circular shifts (no gathers, q never stored). On the CPU backend the bank is processed in chunks
-(bounded memory); elsewhere in one pass. `log_likelihood` is the jitted user boundary.
+Implementation: one observation against all C slots at once (`_bank_log_likelihood`; the bank is
+stored bank-last, the per-feature work is computed slot-major); tuple matching by one masked reduction
+over the (Kz x Kx) id-equality matrix per slot; the pose pairs by one reduction over static (i < j) pair
+indices (q never stored). On the GPU XLA fuses each reduction with its input (a few kernels in all). On
+the CPU backend the bank is processed in chunks (bounded memory); elsewhere in one pass.
+`log_likelihood` is the jitted user boundary.
 """
 
 from __future__ import annotations
@@ -98,20 +100,78 @@ def _mean_or_zero(total, n, empty=0.0):
     return jnp.where(n > 0, total / jnp.maximum(n, 1), empty)
 
 
-def _match(zk, valid_z, xk, xfeat):
+def _match(zk, valid_z, xk, xf):
     """Tuple matching with static shapes through the (Kz, Kx) id-equality matrix of each slot.
 
-    Returns (matched (Kz, C) bool, x_at_z (Kz, 4, C): the aspect's [r, x, y, z] of the feature with the
+    Args (slot-major): zk (Kz,) observed keys, valid_z (Kz,), xk (C, Kx) slot keys, xf (C, 4, Kx) slot
+    [r, x, y, z].
+
+    Returns (matched (C, Kz) bool, x_at_z (C, 4, Kz): the aspect's [r, x, y, z] of the feature with the
     same tuple as observed feature i, 0 if none). Tuples are unique per aspect, so at most one term of
-    each sum is non-zero (the sum is exact). One reduction over Kx; on the GPU XLA fuses its
-    (Kz, Kx, 4, C) input (never materialized); on the CPU it is materialized, hence the chunking in
-    `_log_likelihood_jit`.
+    each sum is non-zero (the sums are exact). ONE reduction over the minor Kx axis of five channels
+    [1, r, x, y, z] (the first counts the match): on the GPU a row reduction whose (C, 5, Kz, Kx) input is
+    never materialized, each slot's row read from cache; on the CPU it is materialized, hence the
+    chunking in `_log_likelihood_jit`.
     """
+    eq = (xk[:, None, :] == zk[None, :, None]) & valid_z[None, :, None]  # (C, Kz, Kx)
+    ones = jnp.ones((xf.shape[0], 1, xf.shape[2]), xf.dtype)
+    x5 = jnp.concatenate([ones, xf], axis=1)  # (C, 5, Kx)
+    acc = jnp.sum(jnp.where(eq[:, None, :, :], x5[:, :, None, :], 0.0), axis=-1)  # (C, 5, Kz)
+    return acc[:, 0, :] > 0.5, acc[:, 1:, :]
+
+
+def _pairs(n: int):
+    """Static (P,) index arrays (i, j), i < j, of the P = n(n-1)/2 unordered pairs of n features."""
+    i, j = np.triu_indices(n, 1)
+    return i.astype(np.int32), j.astype(np.int32)
+
+
+def _pose_pair_sum(delta, beta, log_c):
+    """sum over pairs i < j of matched tuples and the 3 coordinates of (|delta_j - delta_i| / c)^beta.
+
+    delta: (C, 3, Kz) per-tuple xyz difference, NaN where the tuple is unmatched (so a pair with an
+    unmatched member is NaN and masked with no extra loads); log_c = log c_q. Returns (C,).
+    Exactly P = Kz(Kz-1)/2 pair terms, each (|d|/c)^beta = exp(beta (log |d| - log c)), 0 at d = 0; one
+    row reduction per slot over a (3, P) input gathered with static pair indices (never materialized
+    on the GPU). The NaN lanes are replaced by 0 BEFORE abs, so no NaN reaches a gradient.
+    """
+    n = delta.shape[-1]
+    if n < 2:
+        return jnp.zeros(delta.shape[0], delta.dtype)
+    pi, pj = _pairs(n)
+    u = (jnp.take(delta, pi, axis=2, mode="clip", indices_are_sorted=True)
+         - jnp.take(delta, pj, axis=2, mode="clip"))  # (C, 3, P)
+    d = jnp.abs(jnp.where(u == u, u, 0.0))  # NaN (a member unmatched) -> 0 -> no term
+    pos = d > 0
+    term = jnp.where(pos, jnp.exp(beta * (jnp.log(jnp.where(pos, d, 1.0)) - log_c)), 0.0)
+    return jnp.sum(term, axis=(1, 2))
+
+
+def _match_bank_last(zk, valid_z, xk, xfeat):
+    """`_match` on the bank-last arrays xk (Kx, C), xfeat (Kx, 4, C) -> ((Kz, C) matched, (Kz, 4, C)
+    values), the reduction over Kx in the major position (the fast form for the CPU backend)."""
     eq = (zk[:, None, None] == xk[None, :, :]) & valid_z[:, None, None]  # (Kz, Kx, C)
-    return jnp.any(eq, axis=1), jnp.sum(jnp.where(eq[:, :, None, :], xfeat[None], 0.0), axis=1)
+    ones = jnp.ones((xfeat.shape[0], 1, xfeat.shape[2]), xfeat.dtype)
+    x5 = jnp.concatenate([ones, xfeat], axis=1)  # (Kx, 5, C)
+    acc = jnp.sum(jnp.where(eq[:, :, None, :], x5[None], 0.0), axis=1)  # (Kz, 5, C)
+    return acc[:, 0, :] > 0.5, acc[:, 1:, :]
 
 
-def _bank_log_likelihood(z: Descriptors, x: Descriptors, p: LikelihoodParams):
+def _pose_pair_sum_bank_last(delta, beta, log_c):
+    """`_pose_pair_sum` for a bank-last delta (Kz, 3, C) (pairs gathered on the major axis)."""
+    n = delta.shape[0]
+    if n < 2:
+        return jnp.zeros(delta.shape[-1], delta.dtype)
+    pi, pj = _pairs(n)
+    u = (jnp.take(delta, pi, axis=0, mode="clip", indices_are_sorted=True)
+         - jnp.take(delta, pj, axis=0, mode="clip"))  # (P, 3, C)
+    d = jnp.abs(jnp.where(u == u, u, 0.0))
+    pos = d > 0
+    term = jnp.where(pos, jnp.exp(beta * (jnp.log(jnp.where(pos, d, 1.0)) - log_c)), 0.0)
+    return jnp.sum(term, axis=(0, 1))
+
+
+def _bank_log_likelihood(z: Descriptors, x: Descriptors, p: LikelihoodParams, slot_major: bool = True):
     """log p(z|x) of one observation z against C aspects x stored bank-last; returns (C,).
 
     Args:
@@ -120,9 +180,10 @@ def _bank_log_likelihood(z: Descriptors, x: Descriptors, p: LikelihoodParams):
         force (3, C), proprio (P, 3, C), ...). Kz and Kx may differ.
       p: `LikelihoodParams`.
 
-    Why bank-last and written batched (not vmapped): every operation below is elementwise over a
-    contiguous (..., C) axis, so XLA fuses it into a few vectorized loops on the CPU and coalesced
-    kernels on the GPU; the tuple matching and the pairs are unrolled static loops, never gathers.
+    Written batched over C (not vmapped). The per-feature arrays are first transposed slot-major, so the
+    tuple matching is one reduction over the minor Kx axis and the pose pairs one reduction over a
+    slot's (3, pairs) row: on the GPU XLA emits row reductions that read each slot's data once from
+    cache, about seven kernels in all; the small location / force / proprio terms stay bank-last.
     """
     dt = x.feat.dtype
     beta = p.beta.astype(dt)
@@ -131,49 +192,56 @@ def _bank_log_likelihood(z: Descriptors, x: Descriptors, p: LikelihoodParams):
     zk = z.keys
     valid_z = zk >= 0
     zfeat = z.feat.astype(dt)
-    n_obs_feat, n_asp_feat = zk.shape[0], x.keys.shape[0]
 
-    # Tuple matching with static shapes: for each aspect feature j, compare its key with every observed
-    # key (a column of the (Kz, Kx) id-equality matrix) and accumulate the matched aspect values per
-    # observed feature. Tuples are unique per aspect, so at most one term of each sum is non-zero.
-    matched, x_at_z = _match(zk, valid_z, x.keys, x.feat)
+    # Slot-major ("bank-first") copies of the per-feature arrays: every per-slot reduction below is then
+    # over a contiguous minor axis (GPU row reductions; one transpose of the bank per call, ~2x its size
+    # in memory traffic, far below the matching and pair arithmetic).
+    # With slot_major=False (the CPU backend's choice: there, the transposes cost more than they save)
+    # only the matching runs bank-last; its (small) outputs are transposed.
+    xk = x.keys.T  # (C, Kx)
+    xf = jnp.transpose(x.feat, (2, 1, 0))  # (C, 4, Kx)
+    valid_x = xk >= 0
+
+    # Tuple matching with static shapes: for each observed feature, the aspect values of the feature with
+    # the same tuple (0 if none). Tuples are unique per aspect, so at most one term of each sum is non-zero.
+    if slot_major:
+        matched, x_at_z = _match(zk, valid_z, xk, xf)  # (C, Kz), (C, 4, Kz)
+    else:
+        matched_bl, x_at_z_bl = _match_bank_last(zk, valid_z, x.keys, x.feat)  # (Kz, C), (Kz, 4, C)
+        matched, x_at_z = matched_bl.T, jnp.transpose(x_at_z_bl, (2, 1, 0))
     n_z = jnp.sum(valid_z)
-    n_x = jnp.sum(x.keys >= 0, axis=0)
-    n_m = jnp.sum(matched, axis=0)
+    n_x = jnp.sum(valid_x, axis=-1)
+    n_m = jnp.sum(matched, axis=-1)
 
     # Appearance over the union (eqs. 2-3): every observed feature (a missing r^x counts as 0), plus the
     # aspect-only features = all aspect features minus the matched ones.
-    rz = zfeat[:, 0][:, None]
+    rz = zfeat[:, 0][None, :]
     rx_m = x_at_z[:, 0, :]
     alpha_zx = jnp.maximum(rx_m + rz, floor)
     t_obs = -_pow_beta(jnp.abs(rx_m - rz) / alpha_zx, beta) - jnp.log(alpha_zx)
-    rx = x.feat[:, 0, :]
+    rx = xf[:, 0, :]
     alpha_x = jnp.maximum(rx, floor)
     t_x = -_pow_beta(jnp.abs(rx) / alpha_x, beta) - jnp.log(alpha_x)
     alpha_xm = jnp.maximum(rx_m, floor)
     t_xm = -_pow_beta(jnp.abs(rx_m) / alpha_xm, beta) - jnp.log(alpha_xm)
     n_r = n_z + n_x - n_m
-    sum_r = (jnp.sum(jnp.where(valid_z[:, None], t_obs, 0.0), axis=0)
-             + jnp.sum(jnp.where(x.keys >= 0, t_x, 0.0), axis=0)
-             - jnp.sum(jnp.where(matched, t_xm, 0.0), axis=0) - n_r * log_z_unit)
+    sum_r = (jnp.sum(jnp.where(valid_z[None, :], t_obs, 0.0) - jnp.where(matched, t_xm, 0.0), axis=-1)
+             + jnp.sum(jnp.where(valid_x, t_x, 0.0), axis=-1) - n_r * log_z_unit)
     log_r = _mean_or_zero(sum_r, n_r)
 
     # Pose over pairs of matched tuples (eqs. 5-6): q^x - q^z over (i, j) equals delta_j - delta_i.
-    # Unordered pairs by circular shifts: {i, (i + s) mod K} for s = 1..floor(K/2) lists every pair once
-    # (twice for s = K/2 when K is even, weighted 1/2): K(K-1)/2 pair terms, all elementwise.
-    delta = jnp.where(matched[:, None, :], zfeat[:, 1:, None] - x_at_z[:, 1:, :], 0.0)  # (Kz, 3, C)
     c_q = p.c_q.astype(dt)
-    acc = jnp.zeros_like(delta)
-    for shift in range(1, n_obs_feat // 2 + 1):
-        weight = 0.5 if 2 * shift == n_obs_feat else 1.0
-        both = matched & jnp.roll(matched, -shift, axis=0)
-        term = _pow_beta(jnp.abs(delta - jnp.roll(delta, -shift, axis=0)) / c_q, beta)
-        acc = acc + weight * jnp.where(both[:, None, :], term, 0.0)
-    s_q = jnp.sum(acc, axis=(0, 1))
+    log_cq = jnp.log(c_q)
+    if slot_major:
+        delta = jnp.where(matched[:, None, :], zfeat[:, 1:].T[None] - x_at_z[:, 1:, :], jnp.nan)  # (C, 3, Kz)
+        s_q = _pose_pair_sum(delta, beta, log_cq)
+    else:
+        delta = jnp.where(matched_bl[:, None, :], zfeat[:, 1:, None] - x_at_z_bl[:, 1:, :], jnp.nan)  # (Kz, 3, C)
+        s_q = _pose_pair_sum_bank_last(delta, beta, log_cq)
     n_q = 3 * (n_m * (n_m - 1) // 2)
     # An empty set scores like values `empty_mismatch` scales off: -(m)^beta - log Z(c, beta).
     empty_unit = -_pow_beta(p.empty_mismatch.astype(dt), beta) - log_z_unit
-    log_q = _mean_or_zero(-s_q - n_q * (log_z_unit + jnp.log(c_q)), n_q, empty_unit - jnp.log(c_q))
+    log_q = _mean_or_zero(-s_q - n_q * (log_z_unit + log_cq), n_q, empty_unit - log_cq)
 
     # Location over robot frames valid on both sides (eqs. 7-8).
     lv = z.location_valid[:, None] & x.location_valid
@@ -249,14 +317,15 @@ def _chunked_over_bank(fn, slots: Descriptors, chunk: int):
 def _log_likelihood_jit(obs: Aspect, slots: Descriptors, slot_valid, params):
     params = _resolve_params(params)
     capacity = slot_valid.shape[0]
-    if jax.default_backend() == "cpu":
+    cpu = jax.default_backend() == "cpu"
+    if cpu:
         chunk = _cpu_chunk(obs.ids.shape[-2], slots.keys.shape[0])
     else:
         chunk = capacity
 
     def one(o):
         z = describe(o)
-        ll = _chunked_over_bank(lambda x: _bank_log_likelihood(z, x, params), slots, chunk)
+        ll = _chunked_over_bank(lambda x: _bank_log_likelihood(z, x, params, slot_major=not cpu), slots, chunk)
         return jnp.where(slot_valid, ll, -jnp.inf)
 
     if obs.ids.ndim == 3:  # several observations: sequential on the CPU (bounded memory), batched elsewhere
@@ -302,7 +371,8 @@ def log_likelihood(obs: Aspect, bank, params: LikelihoodParams | None = None):
 
 @jax.jit
 def _similarity_jit(a: Aspect, b: Aspect, params):
-    return _bank_log_likelihood(describe(a), _to_bank_last(describe(b)), _resolve_params(params))[0]
+    # slot-major form (the GPU's), also on the CPU: the tests compare it with `log_likelihood`'s CPU form
+    return _bank_log_likelihood(describe(a), _to_bank_last(describe(b)), _resolve_params(params), slot_major=True)[0]
 
 
 def aspect_similarity(a: Aspect, b: Aspect, params: LikelihoodParams | None = None):

@@ -123,13 +123,19 @@ def freeze(atg, node_capacity: int | None = None, edge_capacity: int | None = No
     pair = -np.ones(E, np.int32)
     cost = np.full(E, np.inf, np.float32)
     evalid = np.zeros(E, bool)
-    acts = []
+    # Each distinct action object is converted once (edges often share one, e.g. both edges of an a_VV) and
+    # the per-edge rows are stacked on the host: one transfer per field, not one per edge.
+    converted: dict[int, tuple] = {}
+    rows = []
     for i, ed in enumerate(atg.edges):
         src[i], dst[i], kind[i], pair[i], cost[i], evalid[i] = ed.src, ed.dst, ed.kind, ed.pair, ed.cost, True
-        acts.append(as_arrays(ed.action, R, K))
-    pad_act = null_action(R, K)
-    acts += [pad_act] * (E - e)
-    stacked = jax.tree.map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])), *acts)
+        key = id(ed.action)
+        if key not in converted:
+            converted[key] = (ed.action, jax.tree.map(np.asarray, as_arrays(ed.action, R, K)))
+        rows.append(converted[key][1])
+    pad_act = jax.tree.map(np.asarray, null_action(R, K))
+    rows += [pad_act] * (E - e)
+    stacked = jax.tree.map(lambda *xs: jnp.asarray(np.stack(xs)), *rows)
     params = jax.vmap(ActionArrays.param_vector)(stacked)
 
     ea = np.zeros(Q, np.int32)

@@ -99,34 +99,61 @@ def _links(datg: DeviceATG, edge_usable, equiv_cost):
     return src, dst, cost
 
 
-def distances_to_goal(datg: DeviceATG, goal, edge_usable=None, equiv_cost=1e-3, unroll: int = 4):
+# Sweeps before the first convergence test, and per test after it. Each test is a `while_loop` predicate,
+# which on a GPU costs a device -> host round trip, so the first block covers the hop depth of typical
+# ATGs (about 20 at 10^3 nodes, 27 at 10^4 for the benchmark graphs) in one go.
+FIRST_SWEEPS = 16
+SWEEPS_PER_CHECK = 8
+SWEEP_MODE = "scatter"  # "scatter": dist.at[src].min(...) (one kernel a sweep); "segment": segment_min, minimum
+
+
+def _sweep(dist, src, dst, cost, n):
+    """One Jacobi Bellman-Ford sweep toward the goal: d(u) <- min(d(u), min_{links u->v} cost + d(v))."""
+    if SWEEP_MODE == "scatter":
+        return dist.at[src].min(cost + dist[dst], mode="drop")
+    best = jax.ops.segment_min(cost + dist[dst], src, num_segments=n)
+    return jnp.minimum(dist, best)
+
+
+def distances_to_goal(datg: DeviceATG, goal, edge_usable=None, equiv_cost=1e-3, unroll: int | None = None,
+                      first: int | None = None):
     """(N,) shortest-path cost from every node to `goal` (inf where unreachable), reverse Bellman-Ford.
+
+    `first` sweeps (default FIRST_SWEEPS) run unconditionally, then blocks of `unroll` sweeps (default
+    SWEEPS_PER_CHECK) while the last sweep still lowered a distance (a sweep that changes nothing is the
+    fixed point, so the result is exact; at most N - 1 sweeps ever change anything). Costs are > 0.
 
     Args:
       datg: the graph; goal: () int32 goal node; edge_usable: (E,) bool (default: valid edges);
-      equiv_cost: () cost of an equivalence link; unroll: sweeps per while-loop iteration (static).
+      equiv_cost: () cost of an equivalence link; unroll, first: static sweep counts (see above).
     """
     n = datg.node_capacity
+    unroll = SWEEPS_PER_CHECK if unroll is None else max(1, int(unroll))
+    first = FIRST_SWEEPS if first is None else max(1, int(first))
+    first = min(first, n)  # more than N sweeps can change nothing
     usable = datg.edge_valid if edge_usable is None else edge_usable & datg.edge_valid
     src, dst, cost = _links(datg, usable, jnp.asarray(equiv_cost, jnp.float32))
     goal = jnp.asarray(goal, jnp.int32)
     dist0 = jnp.where((jnp.arange(n) == goal) & datg.node_valid, 0.0, jnp.inf).astype(jnp.float32)
 
-    def sweep(dist):
-        best = jax.ops.segment_min(cost + dist[dst], src, num_segments=n)
-        return jnp.minimum(dist, best)
+    def sweeps(dist, k):
+        """k sweeps; also returns whether the last one changed anything."""
+        prev = dist
+        for _ in range(k):
+            prev, dist = dist, _sweep(dist, src, dst, cost, n)
+        return dist, jnp.any(dist < prev)
+
+    dist, changed = sweeps(dist0, first)
 
     def body(state):
         dist, _, it = state
-        new = dist
-        for _ in range(unroll):
-            new = sweep(new)
-        return new, jnp.any(new < dist), it + unroll
+        dist, changed = sweeps(dist, unroll)
+        return dist, changed, it + unroll
 
     def cond(state):
-        return state[1] & (state[2] < n + unroll)
+        return state[1] & (state[2] < n)
 
-    dist, _, _ = jax.lax.while_loop(cond, body, (dist0, jnp.asarray(True), jnp.asarray(0, jnp.int32)))
+    dist, _, _ = jax.lax.while_loop(cond, body, (dist, changed, jnp.asarray(first, jnp.int32)))
     return dist
 
 
@@ -144,25 +171,30 @@ def usable_edges(datg: DeviceATG, observed) -> jnp.ndarray:
 def next_edge(datg: DeviceATG, dist, start, edge_usable, equiv_cost):
     """First action edge on a shortest path from `start` to the goal (walking through equivalence links).
 
+    Every node's best outgoing link (least cost + dist, ties to the lowest link id: action edges first)
+    is found at once by two segment minima; the walk through at most MAX_EQUIV_HOPS equivalence links is
+    then a short chain of scalar gathers (one fused kernel, no loop).
+
     Returns () int32 edge id, −1 when `start` is the goal (dist 0 through equivalences only) or unreachable.
     """
     src, dst, cost = _links(datg, edge_usable & datg.edge_valid, jnp.asarray(equiv_cost, jnp.float32))
     score = cost + dist[dst]
-    n_edges = datg.edge_capacity
+    n, n_edges, n_links = datg.node_capacity, datg.edge_capacity, src.shape[0]
+    best_score = jax.ops.segment_min(score, src, num_segments=n)  # (N,) inf: no usable link
+    link_id = jnp.arange(n_links, dtype=jnp.int32)
+    best_link = jax.ops.segment_min(jnp.where(score == best_score[src], link_id, n_links), src, num_segments=n)
+    best_link = jnp.clip(best_link, 0, n_links - 1).astype(jnp.int32)
 
-    def hop(_, state):
-        node, edge, done = state
-        cand = jnp.where(src == node, score, jnp.inf)
-        best = jnp.argmin(cand).astype(jnp.int32)
-        reachable = jnp.isfinite(cand[best]) & jnp.isfinite(dist[node]) & (dist[node] > 0)
+    start = jnp.asarray(start, jnp.int32)
+    node, edge, done = jnp.clip(start, 0, n - 1), jnp.asarray(-1, jnp.int32), start < 0
+    for _ in range(MAX_EQUIV_HOPS):
+        best = best_link[node]
+        reachable = jnp.isfinite(best_score[node]) & jnp.isfinite(dist[node]) & (dist[node] > 0)
         is_action = best < n_edges
         take = ~done & reachable
         edge = jnp.where(take & is_action, best, edge)
         node = jnp.where(take & ~is_action, dst[best], node)
-        return node, edge, done | ~reachable | is_action
-
-    start = jnp.asarray(start, jnp.int32)
-    _, edge, _ = jax.lax.fori_loop(0, MAX_EQUIV_HOPS, hop, (start, jnp.asarray(-1, jnp.int32), start < 0))
+        done = done | ~reachable | is_action
     return edge
 
 
@@ -170,7 +202,7 @@ def _plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArr
                params: PlannerParams) -> PlanResult:
     belief, maps = filter_step(belief, datg, obs.loglik, obs.cluster_valid, last_action, has_action, params.filter)
     n = datg.node_capacity
-    observed = jnp.zeros((n,), bool).at[jnp.clip(maps, 0, n - 1)].max(maps >= 0)
+    observed = jnp.any(jnp.arange(n, dtype=jnp.int32)[None, :] == maps[:, None], axis=0)  # maps = -1: none
     usable = usable_edges(datg, observed)
     dist = distances_to_goal(datg, goal, usable, params.equiv_cost)
     d_map = jnp.where(maps >= 0, dist[jnp.clip(maps, 0, n - 1)], jnp.inf)
