@@ -45,5 +45,5 @@ refine:
   enabled: true
   steps: 100
   learning_rate: 0.002
-  n_demos: [2, 3, 4, 5]
+  n_demos: [2, 5]
 run: {chunk_trials: 5, progress: true, resume: true}

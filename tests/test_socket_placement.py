@@ -68,9 +68,12 @@ def test_config_rejects_unknown_and_bad_values():
 
 # --- end to end at toy size (one shared run; compiles are cached across the tests of this module) ---
 
+# ONE toy size for every end-to-end test and the notebook (same static shapes: the compiled programs are
+# reused within the session and from the persistent cache).
 TOY = {
     "grid": {"max_trials": 2},
     "demos": {"pool_size": 2, "n_demos": [1, 2]},
+    "camera": {"width_px": 67, "height_px": 67},
     "controller": {"max_iterations": 1},
     "refine": {"enabled": True, "steps": 3, "n_demos": [2]},
     "run": {"chunk_trials": 2, "progress": False},
@@ -121,9 +124,13 @@ def test_demo_own_pose_reaches_small_error(toy_run):
                                            cfg["demos"]["r_theta_range_rad"], cfg["demos"]["b_xy_radius_m"])
     demos, _ = record_demonstrations(sim, perts, 2, cfg["demos"]["approach_height_m"], cfg["demos"]["press_m"])
     policy, _, _ = learn_policy(demos[:1], cfg["action"]["n_pairs"], 4, cfg["action"]["stability_tol_m"])
-    out = sim.run_trials(sim.make(np.repeat(perts[:1], 2, axis=0)), policy)
+    # The fused sweep with the toy run's shapes (4 ATGs: n1, n2, single_b, refined_n2) hits its compile.
+    out = sim.sweep(sim.make(np.repeat(perts[:1], 2, axis=0)), sim.episode_static([policy] * 4), 2)
     assert out["edge_ok"].all()
     assert np.all(out["socket_error_m"] < 0.01)  # vs ~0.05 m with no action
+    # The host-stepped reference loop agrees with the fused program (same physics, same perception).
+    ref = sim.run_trials(sim.make(np.repeat(perts[:1], 2, axis=0)), policy)
+    np.testing.assert_allclose(ref["socket_error_m"], out["socket_error_m"][:, 0], atol=1e-4)
 
 
 def test_notebook_runs_at_toy_size(toy_run, tmp_path):
@@ -140,7 +147,10 @@ def test_notebook_runs_at_toy_size(toy_run, tmp_path):
             cell.source = cell.source.replace("OVERRIDES = {}", "OVERRIDES = " + json.dumps(TOY).replace("false", "False").replace("true", "True"))
     import os
 
+    import jax
+
     os.environ["ATGJAX_REPO"] = str(repo)
+    os.environ["ATGJAX_JAX_CACHE"] = str(jax.config.jax_compilation_cache_dir)  # the suite's cache
     os.environ["ATGJAX_NB_OUT"] = str(tmp_path / "nb")
     NotebookClient(nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
     assert (tmp_path / "nb" / "accuracy_vs_demos.png").is_file()

@@ -79,20 +79,25 @@ def observation_aspects(obs) -> Aspect:
 
 
 def assign_clusters(obs, policy: VVPolicy):
-    """MAP bank slot per cluster (uniform prior) → which cluster is the tool and which the target.
+    """Joint MAP assignment of two distinct clusters to the tool node and the target node (uniform prior).
+
+    Each cluster's log-likelihood against the bank (eqs. 1-8) is maximised over the tool slots and over the
+    target slots; the pair (tool cluster, target cluster), tool != target, with the largest sum wins (a
+    cluster-by-cluster MAP could label both clusters "tool" and leave the a_VV without a target).
 
     Returns:
       tool_c, target_c: () int32 cluster slots; ok: () bool both observed (the a_VV edge is executable).
     """
     loglik = log_likelihood(observation_aspects(obs), policy.bank)  # (C, S)
     loglik = jnp.where(obs.cluster_valid[:, None], loglik, -jnp.inf)
-    slot = jnp.argmax(loglik, axis=1)
-    best = jnp.max(loglik, axis=1)
-    label = jnp.where(jnp.isfinite(best), policy.bank_label[slot], -1)
-    score_tool = jnp.where(label == TOOL_LABEL, best, -jnp.inf)
-    score_target = jnp.where(label == TARGET_LABEL, best, -jnp.inf)
-    tool_c, target_c = jnp.argmax(score_tool), jnp.argmax(score_target)
-    ok = jnp.isfinite(score_tool[tool_c]) & jnp.isfinite(score_target[target_c]) & (tool_c != target_c)
+    tool = jnp.max(jnp.where((policy.bank_label == TOOL_LABEL)[None, :], loglik, -jnp.inf), axis=1)  # (C,)
+    target = jnp.max(jnp.where((policy.bank_label == TARGET_LABEL)[None, :], loglik, -jnp.inf), axis=1)
+    c = loglik.shape[0]
+    pair = tool[:, None] + target[None, :]
+    pair = jnp.where(jnp.eye(c, dtype=bool), -jnp.inf, pair)
+    flat = jnp.argmax(pair.reshape(-1))
+    tool_c, target_c = flat // c, flat % c
+    ok = jnp.isfinite(pair.reshape(-1)[flat])
     return tool_c.astype(jnp.int32), target_c.astype(jnp.int32), ok
 
 
@@ -255,6 +260,33 @@ class SocketSim:
 
     approach_height_m = 0.01  # set by the study from the demonstration config
 
+    def episode_config(self) -> EpisodeConfig:
+        from atgjax.sim.scenes import DIMENSIONS
+
+        return EpisodeConfig(self.pcfg, self.lcfg, tuple(int(i) for i in self.slide_act),
+                             name_id(self.model, "site", "socket_tip"), name_id(self.model, "site", "bolt_top"),
+                             float(self.approach_height_m), float(DIMENSIONS["bolt_height_above_plate"]))
+
+    def episode_static(self, policies: list) -> EpisodeStatic:
+        """`EpisodeStatic` for a list of policies (None = the ATG has no a_VV edge: a policy that never
+        moves and never seats, padded from the first learned one)."""
+        ref = next((p for p in policies if p is not None), None)
+        if ref is None:
+            raise ValueError("policies: no ATG has an a_VV edge")
+        idle = ref.replace(valid=jnp.zeros_like(ref.valid), seat_offset=jnp.zeros_like(ref.seat_offset))
+        return EpisodeStatic(self.mjx_model, self.pparams, stack_policies([idle if p is None else p for p in policies]),
+                             self.key)
+
+    def sweep(self, worlds, static: EpisodeStatic, chunk: int | None = None, mesh=None) -> dict[str, np.ndarray]:
+        """Every trial of `worlds` (B) under every ATG of `static` through one jitted, vmapped program, the
+        trial axis sharded over devices (`atgjax.studies.sharding.sharded_map`). Returns (B, A) arrays."""
+        from atgjax.studies.sharding import sharded_map
+
+        t0 = time.perf_counter()
+        out = sharded_map(episode_fn(self.episode_config()), worlds, static, mesh=mesh, chunk_size=chunk)
+        self._tick("episode_s", t0)
+        return out
+
 
 def stack_policies(policies: list[VVPolicy]) -> VVPolicy:
     """Stack policies of equal capacities along a new leading axis (for vmapping over ATGs)."""
@@ -263,3 +295,119 @@ def stack_policies(policies: list[VVPolicy]) -> VVPolicy:
 
 def to_numpy(tree) -> Any:
     return jax.tree_util.tree_map(np.asarray, tree)
+
+
+# ------------------------------------------------------------------ the fused trial (one jitted program)
+
+
+@dataclasses.dataclass(frozen=True)
+class EpisodeConfig:
+    """Static description of one fused trial (hashable: the compiled program is keyed by it).
+
+    Attributes:
+      pcfg, lcfg: perception and loop configurations.
+      slide_act: (3,) actuator ids of the right hand's x / y / z slides.
+      socket_site, bolt_site: site ids of `socket_tip` and `bolt_top`.
+      approach_height_m: the demonstrated a_VV end height of the socket tip above the bolt top.
+      seated_drop_m: bolt height above the plate (seated tip = bolt top − this).
+    """
+
+    pcfg: PerceptionConfig
+    lcfg: LoopConfig
+    slide_act: tuple
+    socket_site: int
+    bolt_site: int
+    approach_height_m: float
+    seated_drop_m: float
+
+
+@struct.dataclass
+class EpisodeStatic:
+    """Arrays shared by every trial of a sweep (replicated over devices): the scene, perception and the A
+    stacked ATG policies (`stack_policies`), and the base PRNG key."""
+
+    mjx_model: Any
+    pparams: PerceptionParams
+    policies: VVPolicy
+    key: jnp.ndarray
+
+
+def _move_one(mjx_model, world, delta, slide_act, n_steps):
+    """Add `delta` (3,) to one world's hand position targets and simulate n_steps (physics, MJX)."""
+    ctrl = world.data.ctrl.at[jnp.asarray(slide_act)].add(delta)
+    batch = jax.tree_util.tree_map(lambda x: x[None], world.replace(data=world.data.replace(ctrl=ctrl)))
+    out, _, _ = rollout(mjx_model, batch, n_steps, record_every=n_steps)
+    return jax.tree_util.tree_map(lambda x: x[0], out)
+
+
+def episode(world, st: EpisodeStatic, ec: EpisodeConfig):
+    """One trial under every ATG of `st.policies`, fully on device (vmap it over trials).
+
+        observe (shared by the ATGs) → per ATG: [a_VV command → physics → observe] × (max_iterations − 1)
+        → a_VV command → physics → metric → a_RP seat drop → physics → seated?
+
+    Args:
+      world: one world's `Worlds` entry (unbatched data and eq_data) at its start state.
+      st: `EpisodeStatic` with A stacked policies; ec: `EpisodeConfig` (static).
+
+    Returns:
+      dict of (A,) arrays: socket_error_m, seated_error_m, success, iterations, edge_ok (first iteration).
+    """
+    lc, m = ec.lcfg, st.mjx_model
+    obs0, _ = observe(m, world.data, st.pparams, jax.random.fold_in(st.key, 0), ec.pcfg)  # as SocketSim.observe
+    up = jnp.asarray([0.0, 0.0, ec.approach_height_m], jnp.float32)
+
+    def step(w, obs, done, iters, policy):
+        delta, ok, _ = vv_command(obs, policy)
+        active = ~done & ok
+        w = _move_one(m, w, jnp.where(active, lc.gain * delta, 0.0), ec.slide_act, lc.move_steps)
+        done = done | ~ok | (jnp.linalg.norm(delta) < lc.converged_m)
+        return w, done, iters + active.astype(jnp.int32), ok
+
+    def per_atg(policy):
+        w, done, iters, ok0 = step(world, obs0, jnp.asarray(False), jnp.asarray(0, jnp.int32), policy)
+        if lc.max_iterations > 1:
+            def body(carry, it):
+                w, done, iters = carry
+                obs, _ = observe(m, w.data, st.pparams, jax.random.fold_in(st.key, it), ec.pcfg)
+                w, done, iters, _ = step(w, obs, done, iters, policy)
+                return (w, done, iters), None
+
+            (w, done, iters), _ = jax.lax.scan(body, (w, done, iters), jnp.arange(1, lc.max_iterations))
+        sock = w.data.site_xpos[ec.socket_site]
+        err = jnp.linalg.norm(sock - (w.data.site_xpos[ec.bolt_site] + up))
+        w = _move_one(m, w, policy.seat_offset, ec.slide_act, lc.move_steps)
+        for _ in range(lc.seat_rollouts - 1):
+            w = _move_one(m, w, jnp.zeros((3,), jnp.float32), ec.slide_act, lc.move_steps)
+        seated_target = w.data.site_xpos[ec.bolt_site] - jnp.asarray([0.0, 0.0, ec.seated_drop_m], jnp.float32)
+        seated_err = jnp.linalg.norm(w.data.site_xpos[ec.socket_site] - seated_target)
+        return {"socket_error_m": err, "seated_error_m": seated_err, "success": seated_err <= lc.seated_tol_m,
+                "iterations": iters, "edge_ok": ok0}
+
+    return jax.vmap(per_atg)(st.policies)
+
+
+_EPISODE_FNS: dict = {}
+
+
+def episode_fn(ec: EpisodeConfig):
+    """The per-trial function `fn(world, static)` for `sharded_map`, one object per `EpisodeConfig` (so every
+    sweep of a process, and the benchmark's sequential baseline, reuse one compiled program)."""
+    if ec not in _EPISODE_FNS:
+        _EPISODE_FNS[ec] = lambda world, st: episode(world, st, ec)
+    return _EPISODE_FNS[ec]
+
+
+_SEQUENTIAL: dict = {}
+
+
+def run_sequential(worlds, st: EpisodeStatic, ec: EpisodeConfig) -> dict[str, np.ndarray]:
+    """The same episode trial by trial (one trial per jitted call; the benchmark's baseline)."""
+    if ec not in _SEQUENTIAL:
+        _SEQUENTIAL[ec] = jax.jit(lambda w, s: episode(w, s, ec))
+    fn = _SEQUENTIAL[ec]
+    outs = []
+    for i in range(worlds.n_worlds):
+        w = jax.tree_util.tree_map(lambda x: x[i], worlds)
+        outs.append(jax.tree_util.tree_map(np.asarray, jax.block_until_ready(fn(w, st))))
+    return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *outs)

@@ -42,6 +42,10 @@ def _mm(x: float | None) -> str:
     return "-" if x is None else f"{x * 1000:.1f}"
 
 
+def _frac(x) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
 def render_report(summary: dict[str, Any]) -> str:
     """Markdown text of report.md from a summary dict (as written to summary.json)."""
     lines = ["# Socket placement: accuracy vs number of demonstrations (000 §IV-C, §IV-D)", ""]
@@ -53,15 +57,16 @@ def render_report(summary: dict[str, Any]) -> str:
     lines.append("")
     lines.append("## Fig. 11 analogue: socket position error per number of demonstrations")
     lines.append("")
-    lines.append("| curve | n demos | mean (mm) | median (mm) | std (mm) | success | tool features on socket head |")
-    lines.append("| --- | --- | --- | --- | --- | --- | --- |")
+    lines.append("| curve | n demos | mean (mm) | median (mm) | std (mm) | success | tool features on socket head "
+                 "| a_VV executed |")
+    lines.append("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for label, key in (("ATG", "per_n_demos"), ("ATG + optax-refined offsets", "refined_per_n_demos")):
         for n, s in sorted((summary.get(key) or {}).items(), key=lambda kv: int(kv[0])):
             head = s.get("tool_features_on_head_fraction")
             head_s = "-" if head is None else f"{head:.2f}"
             lines.append(f"| {label} | {n} | {_mm(s['mean_error_m'])} | {_mm(s['median_error_m'])} | "
                          f"{_mm(s['std_error_m'])} | {s['successes']}/{s['n_trials']} ({s['success_rate']:.3f}) | "
-                         f"{head_s} |")
+                         f"{head_s} | {_frac(s.get('a_vv_executed_fraction'))} |")
     shape = summary.get("fig11_shape") or {}
     lines.append("")
     lines.append(f"Paper (Fig. 11): {PAPER_FIG11_SHAPE}. Ours: error(n=1) / mean error(n≥2) = "
@@ -81,6 +86,13 @@ def render_report(summary: dict[str, Any]) -> str:
         paper = PAPER_TABLE2[key]
         ours_s = "-" if not ours else f"{ours['successes']}/{ours['trials']} = {ours['rate']:.3f}"
         lines.append(f"| {label} | {ours_s} | {paper['successes']}/{paper['trials']} = {paper['rate']:.3f} |")
+    lines.append("")
+    lines.append("Why our numbers differ from the paper's: the embedded AlexNet weights are an untrained seeded "
+                 "initialisation, so a conv5 channel index is a weak, view-dependent feature identity: a "
+                 "single-demonstration ATG's features are often not re-found in a new scene (the a_VV cannot run, "
+                 "the hand does not move), and distilled ATGs keep only the few tuples seen in every demonstration. "
+                 "Seating needs the a_VV to end within the bolt's capture range (1.0 mm radial clearance). With "
+                 "trained weights (`--set vision.weights=PATH`) the features are expected to repeat better.")
     lines.append("")
     ref = summary.get("refine") or {}
     if ref:

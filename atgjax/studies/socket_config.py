@@ -79,7 +79,7 @@ def default_config() -> dict[str, Any]:
             "enabled": True,  # beyond the paper: refine distilled a_VV offsets with optax on demo data only
             "steps": 100,
             "learning_rate": 0.002,
-            "n_demos": [2, 3, 4, 5],  # which distilled ATGs get a refined curve
+            "n_demos": [2, 5],  # which distilled ATGs get a refined curve (two, to keep the CPU run < 15 min)
         },
         "run": {
             "chunk_trials": 5,  # worlds per jitted call (demonstrations are padded to it: one compile per stage)

@@ -19,7 +19,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from atgjax.aspects import AspectBank
-from atgjax.learn import Demonstration, Step, learn_robot_proprio, learn_visual_visual
+from atgjax.graph import shortest_path
+from atgjax.learn import Demonstration, Step, build_atg
 from atgjax.sim.render import camera_intrinsics
 from atgjax.sim.scenes import DIMENSIONS
 from atgjax.sim.sensors import ROBOT_FRAMES
@@ -84,11 +85,23 @@ def record_demonstrations(sim, perturbations: np.ndarray, batch: int, approach_h
 def learn_policy(demos: list[Demonstration], n_pairs: int, bank_capacity: int, stability_tol_m: float = 0.05):
     """The a_VV policy of the ATG built from `demos` (one: single-demonstration ATG; several: distilled).
 
+    The ATG is built by `atgjax.learn.build_atg` (tool, target and interaction aspects, the paired a_VV edges,
+    the seating a_RP); the a_VV edge is selected by planning (`atgjax.graph.shortest_path` from the tool node
+    to the interaction node with both source nodes observed) and its `VisualVisual` action becomes the policy.
+
     Returns:
       (VVPolicy, VVSelection, seat offset (3,) world metres).
     """
-    action, selection = learn_visual_visual(demos, n_pairs=n_pairs, stability_tol_m=stability_tol_m)
-    rp, _ = learn_robot_proprio(demos, step=1)
+    built = build_atg(demos, learn_kwargs={0: {"n_pairs": n_pairs, "stability_tol_m": stability_tol_m}})
+    atg, nodes0 = built.atg, built.step_nodes[0]
+    # Plan: the shortest path from the tool node to the interaction node with the tool and the target
+    # observed is the a_VV edge (the ATG of this task has one; planning checks it is executable).
+    path = shortest_path(atg, nodes0["src"], nodes0["dst"], observed={nodes0["src"], nodes0["target"]})
+    if not path:
+        raise ValueError("demos: the ATG has no executable path from the tool node to the interaction node")
+    action = atg.edges[path[0]].action
+    selection = built.selections[0]
+    rp = built.actions[1]
     seat = np.asarray(rp.offset_pos[0], np.float32)
     aspects, labels = [], []
     for demo, nodes in zip(demos, selection.nodes):
@@ -104,7 +117,7 @@ def learn_policy(demos: list[Demonstration], n_pairs: int, bank_capacity: int, s
     bank_label = np.full((bank_capacity,), -1, np.int32)
     bank_label[: len(labels)] = labels
     policy = VVPolicy(
-        tool_ids=jnp.asarray(selection.tool_ids, jnp.int32), target_ids=jnp.asarray(selection.target_ids, jnp.int32),
-        valid=jnp.asarray(selection.valid, bool), offsets=jnp.asarray(selection.offsets, jnp.float32), bank=bank,
+        tool_ids=jnp.asarray(action.tool_ids, jnp.int32), target_ids=jnp.asarray(action.target_ids[:, 0], jnp.int32),
+        valid=jnp.asarray(action.tool_valid, bool) & jnp.asarray(action.target_valid[:, 0], bool), offsets=jnp.asarray(action.offset, jnp.float32), bank=bank,
         bank_label=jnp.asarray(bank_label), seat_offset=jnp.asarray(seat, jnp.float32))
     return policy, selection, seat

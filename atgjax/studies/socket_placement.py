@@ -94,6 +94,12 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
     from atgjax.studies.refine import refine_offsets
     from atgjax.studies.socket_demos import learn_policy, record_demonstrations
 
+    from atgjax.utils.jaxsetup import enable_compilation_cache
+
+    import jax
+
+    if not jax.config.jax_compilation_cache_dir:  # compiles dominate on small CPUs; a rerun reuses them
+        enable_compilation_cache()
     t0 = time.perf_counter()
     verbose = bool(cfg["run"]["progress"])
     timings: dict[str, float] = {}
@@ -156,27 +162,23 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
             atg_info[f"refined_n{n}"] = {"demos": list(range(n)), "learned": True, **info}
         timings["refine_s"] = time.perf_counter() - t
 
-    # --- the sweep: chunks of trials, start observations shared by every ATG
+    # --- the sweep: one fused jitted program per chunk of trials (observe -> every ATG's a_VV loop -> seat),
+    # vmapped over trials and ATGs, the trial axis sharded over devices; finished chunks are stored (resume).
     t = time.perf_counter()
     jobs = [(key, csv_v, len(idx)) for key, (csv_v, idx) in variants.items()]
+    static = sim.episode_static([policies[k] for k, _, _ in jobs])
     n_chunks = -(-len(trials) // chunk)
     done_trials = 0
     for ci in range(n_chunks):
         sel_trials = trials[ci * chunk:(ci + 1) * chunk]
-        todo = [(k, v, n) for k, v, n in jobs if not store.done(v, n, sel_trials).all()]
+        todo = [a for a, (k, v, n) in enumerate(jobs) if not store.done(v, n, sel_trials).all()]
         if todo:
-            rows = _pad(full_grid[sel_trials], chunk)
-            worlds0 = sim.make(rows)
-            obs0, _ = sim.observe(worlds0, 0)
-            for key, csv_v, n in todo:
-                pol = policies[key]
-                if pol is None:
-                    out = _no_action(sim, worlds0)
-                else:
-                    out = sim.run_trials(worlds0, pol, obs0)
-                m = len(sel_trials)
-                store.add(csv_v, res.trial_rows(n, sel_trials, full_grid[sel_trials], out["socket_error_m"][:m],
-                                                out["success"][:m], out["iterations"][:m]))
+            out = sim.sweep(sim.make(_pad(full_grid[sel_trials], chunk)), static, chunk)
+            m = len(sel_trials)
+            for a in todo:
+                _, csv_v, n = jobs[a]
+                store.add(csv_v, res.trial_rows(n, sel_trials, full_grid[sel_trials], out["socket_error_m"][:m, a],
+                                                out["success"][:m, a], out["iterations"][:m, a]))
         done_trials += len(sel_trials)
         _log(f"sweep: {done_trials}/{len(trials)} trials x {len(jobs)} ATGs", t0, verbose)
     timings["sweep_s"] = time.perf_counter() - t
@@ -187,6 +189,9 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
     for n, s in main.items():
         info = atg_info.get(f"n{n}", {})
         s["tool_features_on_head_fraction"] = info.get("on_socket_head_fraction")
+        rows_n = [r for r in store.get(res.MAIN_VARIANT) if r["n_demos"] == n]
+        # The a_VV edge ran at least once (tool and target found, some pair's features re-found).
+        s["a_vv_executed_fraction"] = float(np.mean([r["iterations"] > 0 for r in rows_n])) if rows_n else None
     refined = res.summarize_errors(store.get("refined")) if store.get("refined") else {}
     single_b = res.summarize_errors(store.get("single_demo2")).get(1)
 
@@ -238,21 +243,17 @@ SIMPLIFICATIONS = [
     "The arm is a floating hand translated by its slide position actuators (orientation kept); the grasp is a weld.",
     "The a_VV goal uses the learned (tool, target) feature pairs; the hand translation minimising phi_V is solved "
     "in closed form for features moving rigidly with the hand, then executed by MuJoCo/MJX physics.",
-    "Tool and target clusters are identified by the aspect likelihood against the demonstrations' tool/target "
-    "aspects (uniform prior); the ATG has the single a_VV edge, so planning reduces to checking both are observed.",
+    "The ATG (tool, target, interaction aspects, the paired a_VV edges, the a_RP seating edge) is built by "
+    "atgjax.learn.build_atg; the a_VV edge is selected on the host by atgjax.graph.shortest_path (tool node -> "
+    "interaction node with both source nodes observed). Tool and target clusters are identified on device by a "
+    "joint MAP assignment (distinct clusters, uniform prior) of the aspect likelihood against the demonstrations' "
+    "tool/target aspects; the jitted plan_step is not used (one a_VV edge: planning is the executability check).",
+    "Features are conv5-only (8 per cluster) because the untrained embedded weights give conv4/conv3 tuple ids "
+    "that do not repeat across scenes; a distilled a_VV keeps only pairs whose tuples are seen in every "
+    "demonstration, so more demonstrations can leave fewer pairs.",
     "The seating a_RP has no structural search.",
     "The embedded AlexNet weights are an untrained seeded initialisation unless a weights file is given.",
 ]
-
-
-def _no_action(sim, worlds):
-    """Trials of an ATG without an a_VV edge: nothing moves before the seating drop (recorded as failures)."""
-    b = worlds.n_worlds
-    from atgjax.sim.truth import socket_position
-
-    err = np.linalg.norm(np.asarray(socket_position(sim.model, worlds.data)) -
-                         sim.approach_target(worlds, None), axis=1)
-    return {"socket_error_m": err, "success": np.zeros(b, bool), "iterations": np.zeros(b, np.int32)}
 
 
 def _refine_note(main, refined, atg_info) -> str:
