@@ -2,8 +2,9 @@
 path to the goal aspect → that action's goals.
 
 Shortest paths on the device are a reverse Bellman-Ford: distances to the goal relaxed over all padded edges
-(`segment_min` by source), `unroll` sweeps per `while_loop` iteration until nothing changes (at most N − 1
-sweeps; in practice the hop diameter of the graph). Equivalence links between ATGs are extra links in both
+(one scatter-min by source a sweep), FIRST_SWEEPS sweeps, then SWEEPS_PER_CHECK per `while_loop` iteration
+until a sweep changes nothing (at most N − 1 sweeps; in practice the hop depth of the graph). Each loop test
+is a device → host round trip on a GPU, hence the large first block. Equivalence links between ATGs are extra links in both
 directions with a small cost `equiv_cost`; the next action walks through them to the first action edge.
 A visual-visual edge is usable only while both its tool and target aspects are MAP nodes of some cluster.
 
