@@ -104,6 +104,10 @@ def render_report(summary: dict[str, Any]) -> str:
     if timings:
         lines.append("## Timings")
         lines.append("")
+        if summary.get("resumed_trials"):
+            lines.append(f"This invocation resumed {summary['resumed_trials']} finished trial rows (their sweep "
+                         "time is not in these timings).")
+            lines.append("")
         lines.append("| stage | seconds |")
         lines.append("| --- | --- |")
         for k, v in timings.items():

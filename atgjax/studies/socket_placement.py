@@ -227,7 +227,10 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
         "success_threshold_source": "scene radial clearance 1.0 mm + 1.0 mm contact/weld compliance",
         "per_n_demos": main, "refined_per_n_demos": refined, "single_demo2": single_b, "table2": table2,
         "fig11_shape": shape, "atgs": atg_info,
-        "refine": {"note": _refine_note(main, refined, atg_info)} if refined else {},
+        "refine": {"note": _refine_note(main, refined, atg_info) + REFINE_EXPLANATION,
+                   "loss_curves_m2": {k: v.get("loss_curve_m2") for k, v in atg_info.items() if k.startswith("refined")}}
+        if refined else {},
+        "resumed_trials": int(store.resumed),
         "timings_s": {**timings, "total_s": time.perf_counter() - t0},
         "config": cfg, "versions": _versions(), "git_sha": _git_sha(), "weights": identity,
         "demonstration_perturbations": demo_perts,
@@ -238,6 +241,12 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
     _log(f"done: {headline}", t0, verbose)
     return summary
 
+
+REFINE_EXPLANATION = (
+    ". The refinement loss holds perception at the recorded demonstration observations and does not run the "
+    "physics; with every selected pair seen in every demonstration the learned offsets (their means over the "
+    "demonstrations) already minimise it, so its gradient is ~0 and the refined curve equals the plain one within "
+    "noise: it does not help here.")
 
 SIMPLIFICATIONS = [
     "The arm is a floating hand translated by its slide position actuators (orientation kept); the grasp is a weld.",
