@@ -10,8 +10,11 @@ One a_VV iteration for every world of a batch (`vv_command`, pure and vmapped):
         the hand): t = mean_m (g_m − v_m)
       → hand position targets += gain · t, physics (`atgjax.sim.rollout`) until the hand settles
 
-The loop (`SocketSim.run_trials`) repeats it with refreshed observations until |t| < converged_m or
-max_iterations, then seats the socket with the demonstrated a_RP drop (physics with socket–bolt contacts).
+The study runs `episode` (one trial, every ATG; vmapped over trials and ATGs, jitted once, the trial axis
+sharded by `sharded_map` via `SocketSim.sweep`): it repeats the step with refreshed observations up to
+max_iterations (a `lax.scan`; converged worlds get zero moves), then seats the socket with the demonstrated
+a_RP drop (physics with socket–bolt contacts). `SocketSim.run_trials` is the same loop stepped from the host
+(one round trip per iteration); the tests check that both agree.
 
 Simplifications (stated in the report): the hand is translated only (its orientation is the grasp's, as
 in the demonstrations); the bolt platform is static, so its features are re-observed with the tool's at
