@@ -1,18 +1,68 @@
-"""Test configuration: strict numerics, a persistent JAX compile cache, headless MuJoCo rendering."""
+"""Test configuration: strict numerics, a persistent JAX compile cache, fast XLA compiles, headless MuJoCo.
 
+The suite is compile-bound (tiny shapes, many distinct programs), so on the CPU it asks XLA for cheap
+compiles: LLVM at -O0 and the classic (non-MLIR) fusion emitters. That roughly halves compile time and leaves
+the arithmetic IEEE-exact (no fast-math either way); the run time of the tiny programs grows a little. The
+flags are checked once per jaxlib version in a subprocess (XLA aborts on a flag it does not know) and only
+used where no GPU plugin is installed. Opt out with ATGJAX_TEST_FAST_COMPILE=0.
+"""
+
+import hashlib
+import importlib.metadata
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CACHE_DIR = Path(os.environ.get("ATGJAX_JAX_CACHE", REPO_ROOT / ".jax_cache"))
+FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false")
+
+
+def _gpu_plugin_installed() -> bool:
+    names = {d.metadata["Name"].lower().replace("_", "-") for d in importlib.metadata.distributions()}
+    return any(n.startswith(("jax-cuda", "jax-rocm", "jaxlib-cuda")) or n == "libtpu" for n in names)
+
+
+def _flags_accepted(flags) -> bool:
+    """XLA accepts `flags` (checked in a subprocess, since an unknown flag is fatal); cached per jaxlib version."""
+    try:
+        version = importlib.metadata.version("jaxlib")
+    except importlib.metadata.PackageNotFoundError:
+        return False
+    digest = hashlib.sha256(" ".join(flags).encode()).hexdigest()[:12]
+    stamp = CACHE_DIR / f"xla_flags_ok-{version}-{digest}"
+    if stamp.exists():
+        return True
+    env = dict(os.environ, XLA_FLAGS=" ".join(flags), JAX_PLATFORMS="cpu")
+    probe = "import jax, jax.numpy as jnp; jax.block_until_ready(jax.jit(lambda x: x + 1)(jnp.zeros(2)))"
+    ok = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, timeout=300).returncode == 0
+    if ok:
+        CACHE_DIR.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(version + "\n")
+    return ok
+
+
+def _use_fast_compile_flags() -> None:
+    if os.environ.get("ATGJAX_TEST_FAST_COMPILE", "1") == "0" or _gpu_plugin_installed():
+        return
+    current = os.environ.get("XLA_FLAGS", "")
+    missing = [f for f in FAST_COMPILE_FLAGS if f.split("=")[0] not in current]
+    if missing and _flags_accepted(missing):
+        os.environ["XLA_FLAGS"] = " ".join([current, *missing]).strip()
+
+
+_use_fast_compile_flags()  # before jax creates its CPU client (and inherited by notebook kernels)
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
 from atgjax.utils.jaxsetup import enable_compilation_cache  # noqa: E402
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-enable_compilation_cache(os.environ.get("ATGJAX_JAX_CACHE", REPO_ROOT / ".jax_cache"))
+enable_compilation_cache(CACHE_DIR)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 DATA_DIR = Path(__file__).parent / "data"

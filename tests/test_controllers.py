@@ -24,7 +24,9 @@ def scene():
 
 def _kinematic_loop(model, mjx_model, ctrl_obj, state, n_ticks):
     """Apply the controller's targets as if the actuators were perfect (qpos = target): no dynamics, no contacts."""
-    data = mjx.make_data(model)
+    data = mjx.make_data(model)  # committed to the device, as the step's outputs are
+    # commit the initial state too, or the second tick (fed the step's committed outputs) compiles again
+    state = jax.device_put(state, jax.devices()[0])
     act_qadr = np.asarray(ctrl_obj.act_qadr)
     step = jax.jit(lambda d, s: ctrl_obj(mjx_model, d, s))
     states, qs = [], []
@@ -119,16 +121,28 @@ def test_arm_then_hand_order(scene):
 
 
 def test_structural_search_noise_is_seeded(scene):
+    # Through the same rollout program as the reach test above (same controller structure, batch size and step
+    # counts: no compile of its own): the controller's first targets, traj.ctrl[:, 0], with the search noise.
     model, mjx_model = scene
-    data = mjx.make_data(model)
-    goal = jnp.array([[0.47, -0.14, 0.88]])
-    noisy = PotentialController.create(model, ["right_palm"], search_sigma_m=0.005)
-    quiet = PotentialController.create(model, ["right_palm"], search_sigma_m=0.0)
-    fn = jax.jit(lambda c, s: c(mjx_model, data, s)[0])
-    a = fn(noisy, noisy.init_state(goal, jax.random.PRNGKey(3)))
-    b = fn(noisy, noisy.init_state(goal, jax.random.PRNGKey(3)))
-    c = fn(noisy, noisy.init_state(goal, jax.random.PRNGKey(4)))
-    z = fn(quiet, quiet.init_state(goal, jax.random.PRNGKey(3)))
-    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    assert np.abs(np.asarray(a) - np.asarray(c)).max() > 1e-4
-    assert np.abs(np.asarray(a) - np.asarray(z)).max() > 1e-4
+    pert = sim.Perturbation.create([[0.02, 0.0], [0.0, -0.02]], [0.2, -0.1], [[0.03, 0.0], [0.0, 0.0]])
+    worlds = sim.make_worlds(model, pert, mjx_model=mjx_model)
+    # both lanes are world 0; the goal 1 cm from its palm, so the first step is not clipped and shows the noise
+    worlds = jax.tree_util.tree_map(lambda x: x[jnp.array([0, 0])], worlds)
+    palm = np.asarray(sim.robot_frames(mjx_model, worlds.data)[0][:, sim.FRAME_INDEX["right_palm"]])
+    # a host array like the reach test's goals (an uncommitted state: the same compiled program)
+    goal = jnp.asarray(palm[:, None, :] + np.array([0.01, -0.005, 0.008]), jnp.float32)
+    noisy = PotentialController.create(model, ["right_palm"], side="right", search_sigma_m=0.005)
+    quiet = PotentialController.create(model, ["right_palm"], side="right", search_sigma_m=0.0)
+
+    def first_ctrl(c, seeds):
+        state = jax.vmap(c.init_state)(goal, jnp.stack([jax.random.PRNGKey(s) for s in seeds]))
+        _, _, traj = sim.rollout(mjx_model, worlds, N_STEPS, controller=c, controller_state=state,
+                                 control_every=CONTROL_EVERY)
+        return np.asarray(traj.ctrl[:, 0])
+
+    a, c = first_ctrl(noisy, (3, 4))
+    b, _ = first_ctrl(noisy, (3, 4))
+    z, _ = first_ctrl(quiet, (3, 3))
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 1e-4
+    assert np.abs(a - z).max() > 1e-4

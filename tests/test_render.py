@@ -16,6 +16,11 @@ from atgjax.geometry import Camera  # noqa: E402
 W, H = 40, 32
 DEPTH_MEDIAN_TOL_M = 0.002  # issue #6: median |Δdepth| on object pixels
 
+# One jitted single-view renderer for the module (mjx_model is an argument, not a closure constant): the box
+# tests share its compiled program.
+render_one = jax.jit(sim.render, static_argnames=("camera", "width", "height", "pixels_per_chunk"))
+forward_cameras = jax.jit(lambda m, d: mjx.camlight(m, mjx.kinematics(m, d)))  # kinematics + camera poses
+
 
 def _egl_available():
     try:
@@ -39,12 +44,16 @@ BOX_XML = """
 </mujoco>"""
 
 
-def test_known_box_depth_ids_and_intrinsics():
+@pytest.fixture(scope="module")
+def box():
     model = mujoco.MjModel.from_xml_string(BOX_XML)
-    mjx_model = mjx.put_model(model)
-    data = mjx.kinematics(mjx_model, mjx.make_data(model))
-    data = mjx.camlight(mjx_model, data)
-    out = jax.jit(lambda d: sim.render(mjx_model, d, "cam", W, H))(data)
+    return model, mjx.put_model(model)
+
+
+def test_known_box_depth_ids_and_intrinsics(box):
+    model, mjx_model = box
+    data = forward_cameras(mjx_model, mjx.make_data(model))
+    out = render_one(mjx_model, data, "cam", W, H)
     # camera at z = 1 looking down; box top at z = 0.2 + 0.05 = 0.25 -> depth 0.75 m at the image centre;
     # the floor top at z = 0 -> depth 1.0 m at the corners.
     cy, cx = H // 2, W // 2
@@ -68,17 +77,15 @@ def test_known_box_depth_ids_and_intrinsics():
     assert np.allclose(rgb, np.clip(np.array([0.2, 0.6, 0.9]) * lit, 0, 1), atol=1e-5)
 
 
-def test_batch_equals_loop():
-    model = mujoco.MjModel.from_xml_string(BOX_XML)
-    mjx_model = mjx.put_model(model)
+def test_batch_equals_loop(box):
+    model, mjx_model = box
     base = mjx.make_data(model)
     datas = [base.replace(qpos=base.qpos.at[0:3].set(jax.numpy.array([dx, 0.0, 0.2]))) for dx in (0.0, 0.15)]
-    datas = [mjx.camlight(mjx_model, mjx.kinematics(mjx_model, d)) for d in datas]
+    datas = [forward_cameras(mjx_model, d) for d in datas]
     batch = jax.tree_util.tree_map(lambda *x: jax.numpy.stack(x), *datas)
     out = sim.render_batch(mjx_model, batch, "cam", W, H, None, 256)  # chunked path
-    single = jax.jit(lambda d: sim.render(mjx_model, d, "cam", W, H))
     for i, d in enumerate(datas):
-        one = single(d)
+        one = render_one(mjx_model, d, "cam", W, H)
         np.testing.assert_allclose(np.asarray(out.depth[i]), np.asarray(one.depth), atol=1e-6)
         np.testing.assert_array_equal(np.asarray(out.geom_id[i]), np.asarray(one.geom_id))
         np.testing.assert_allclose(np.asarray(out.rgb[i]), np.asarray(one.rgb), atol=1e-6)

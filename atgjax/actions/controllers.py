@@ -133,8 +133,10 @@ class PotentialController:
         valid = jnp.ones((k,), bool) if valid is None else jnp.asarray(valid, bool)
         has_arm = jnp.any(valid & jnp.asarray(np.array(self.point_phase) == 0))
         phase = jnp.where(has_arm, PHASE_ARM, PHASE_HAND).astype(jnp.int32)
-        return ControllerState(goals=goals, offsets=offsets, valid=valid, phase=phase, phi=jnp.asarray(jnp.inf),
-                               key=key, tick=jnp.asarray(0, jnp.int32))
+        # phi strongly typed float32 (as the value a tick returns), so a jitted tick compiles once, not twice
+        phi = jnp.asarray(jnp.inf, jnp.float32)
+        return ControllerState(goals=goals, offsets=offsets, valid=valid, phase=phase, phi=phi, key=key,
+                               tick=jnp.asarray(0, jnp.int32))
 
     def points(self, mjx_model, data, qpos, offsets):
         """(K, 3) world positions of the controlled points at joint positions `qpos` (MJX forward kinematics)."""

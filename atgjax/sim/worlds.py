@@ -11,6 +11,7 @@ its relpose lives in `Model.eq_data`, so a batch carries its own `eq_data` next 
 from __future__ import annotations
 
 import copy
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -128,14 +129,22 @@ def make_worlds(model, perturbations: Perturbation | None = None, n_worlds: int 
 
     grasp = _has(model, "equality", "grasp") and _has(model, "body", "ratchet")
     bolt = _has(model, "body", "bolt_platform")
-    if grasp:
-        eq_id = name_id(model, "equality", "grasp")
-        palm_id = name_id(model, "body", "right_palm")
-        ratchet_adr = int(model.jnt_qposadr[name_id(model, "joint", "ratchet_free")])
-    if bolt:
-        mocap_id = int(model.body_mocapid[name_id(model, "body", "bolt_platform")])
+    # -1 = that part of the perturbation does not apply to this model (static: one program per model layout)
+    eq_id = name_id(model, "equality", "grasp") if grasp else -1
+    palm_id = name_id(model, "body", "right_palm") if grasp else -1
+    ratchet_adr = int(model.jnt_qposadr[name_id(model, "joint", "ratchet_free")]) if grasp else -1
+    mocap_id = int(model.body_mocapid[name_id(model, "body", "bolt_platform")]) if bolt else -1
     base = mjx.make_data(model)
     base_eq = jnp.asarray(model.eq_data, jnp.float32)
+    return _make_worlds_jit(mjx_model, base, base_eq, perturbations.r_xy, perturbations.r_theta, perturbations.b_xy,
+                            eq_id=eq_id, palm_id=palm_id, ratchet_adr=ratchet_adr, mocap_id=mocap_id)
+
+
+@partial(jax.jit, static_argnames=("eq_id", "palm_id", "ratchet_adr", "mocap_id"))
+def _make_worlds_jit(mjx_model, base, base_eq, r_xy, r_theta, b_xy, eq_id, palm_id, ratchet_adr, mocap_id):
+    """The vmapped world construction of `make_worlds`, jitted at module level with the model as an argument, so
+    calls with models of the same layout (e.g. the same scene built twice) reuse one compiled program."""
+    from mujoco import mjx
 
     def one(r_xy, r_theta, b_xy):
         with jax.numpy_rank_promotion("allow"):  # MJX internals broadcast implicitly
@@ -143,7 +152,7 @@ def make_worlds(model, perturbations: Perturbation | None = None, n_worlds: int 
 
     def one_impl(r_xy, r_theta, b_xy):
         d, eq = base, base_eq
-        if grasp:
+        if eq_id >= 0:
             rel_pos, rel_quat = weld_relpose(r_xy, r_theta)
             eq = eq.at[eq_id, 3:6].set(rel_pos).at[eq_id, 6:10].set(rel_quat)
             kin = mjx.kinematics(mjx_model, d)
@@ -152,14 +161,14 @@ def make_worlds(model, perturbations: Perturbation | None = None, n_worlds: int 
             world_quat = se3.quat_mul(se3.mat_to_quat(palm_rot), rel_quat)
             qpos = d.qpos.at[ratchet_adr : ratchet_adr + 3].set(world_pos)
             d = d.replace(qpos=qpos.at[ratchet_adr + 3 : ratchet_adr + 7].set(world_quat))
-        if bolt:
+        if mocap_id >= 0:
             shift = jnp.concatenate([b_xy, jnp.zeros((1,), b_xy.dtype)])
             d = d.replace(mocap_pos=d.mocap_pos.at[mocap_id].add(shift))
         # Kinematics + cameras only (cheap to compile); the first physics step computes everything else.
         d = mjx.camlight(mjx_model, mjx.kinematics(mjx_model, d))
         return Worlds(data=d, eq_data=eq)
 
-    return jax.jit(jax.vmap(one))(perturbations.r_xy, perturbations.r_theta, perturbations.b_xy)
+    return jax.vmap(one)(r_xy, r_theta, b_xy)
 
 
 def paper_grid() -> Perturbation:
