@@ -1,10 +1,12 @@
 """Test configuration: strict numerics, a persistent JAX compile cache, fast XLA compiles, headless MuJoCo.
 
-The suite is compile-bound (tiny shapes, many distinct programs), so on the CPU it asks XLA for cheap
-compiles: LLVM at -O0 and the classic (non-MLIR) fusion emitters. That roughly halves compile time and leaves
-the arithmetic IEEE-exact (no fast-math either way); the run time of the tiny programs grows a little. The
-flags are checked once per jaxlib version in a subprocess (XLA aborts on a flag it does not know) and only
-used where no GPU plugin is installed. Opt out with ATGJAX_TEST_FAST_COMPILE=0.
+The suite is compile-bound (tiny shapes, many distinct programs), so on the CPU it asks XLA for the classic
+(non-MLIR) fusion emitters, which compile these programs 1.3-2.4x faster with the same IEEE arithmetic and no
+run-time cost measured here (LLVM -O0 compiles faster still but doubles the run time of the heavier programs: a
+wash over the suite, so not used). The flag is checked once per jaxlib version in a subprocess (XLA aborts on a
+flag it does not know) and only used where no GPU plugin is installed. Opt out with ATGJAX_TEST_FAST_COMPILE=0.
+Every compile is kept in the persistent cache (not only those over 0.5 s), so notebook kernels, which are other
+processes, reuse the suite's programs; ATGJAX_TEST_CACHE_MIN_S sets that threshold.
 """
 
 import hashlib
@@ -19,11 +21,11 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CACHE_DIR = Path(os.environ.get("ATGJAX_JAX_CACHE", REPO_ROOT / ".jax_cache"))
-FAST_COMPILE_FLAGS = ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false")
+FAST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false",)
 
 
 def _gpu_plugin_installed() -> bool:
-    names = {d.metadata["Name"].lower().replace("_", "-") for d in importlib.metadata.distributions()}
+    names = {(d.metadata["Name"] or "").lower().replace("_", "-") for d in importlib.metadata.distributions()}
     return any(n.startswith(("jax-cuda", "jax-rocm", "jaxlib-cuda")) or n == "libtpu" for n in names)
 
 
@@ -63,6 +65,8 @@ import pytest  # noqa: E402
 from atgjax.utils.jaxsetup import enable_compilation_cache  # noqa: E402
 
 enable_compilation_cache(CACHE_DIR)
+# Keep small compiles too: notebook kernels run in other processes and then find them in the cache.
+jax.config.update("jax_persistent_cache_min_compile_time_secs", float(os.environ.get("ATGJAX_TEST_CACHE_MIN_S", 0)))
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
 DATA_DIR = Path(__file__).parent / "data"
