@@ -103,10 +103,12 @@ def test_results_store_keys_pools_and_summarizes_across_them(tmp_path):
     assert "pool_std_of_mean_error_m" not in results.summarize_errors(rows[:2])[1]
     # A CSV of the earlier layout (no pool column) reads back as pool 0.
     legacy = tmp_path / "legacy.csv"
-    legacy.write_text(",".join(results.TRIAL_COLUMNS[1:]) + "\n2,7,0.0,0.0,0.1,0.03,0.0,0.004,0,3\n")
-    assert results.read_csv(legacy) == [{"pool": 0, "n_demos": 2, "trial": 7, "r_x_m": 0.0, "r_y_m": 0.0,
-                                         "r_theta_rad": 0.1, "b_x_m": 0.03, "b_y_m": 0.0, "socket_error_m": 0.004,
-                                         "success": 0, "iterations": 3}]
+    legacy.write_text(",".join(results.TRIAL_COLUMNS[1:11]) + "\n2,7,0.0,0.0,0.1,0.03,0.0,0.004,0,3\n")
+    back = results.read_csv(legacy)
+    assert np.isnan(back[0].pop("seated_error_m"))  # the earlier layouts had no search columns either
+    assert back == [{"pool": 0, "n_demos": 2, "trial": 7, "r_x_m": 0.0, "r_y_m": 0.0, "r_theta_rad": 0.1,
+                     "b_x_m": 0.03, "b_y_m": 0.0, "socket_error_m": 0.004, "success": 0, "iterations": 3,
+                     "search_needed": 0, "search_found": 0}]
 
 
 # --- end to end at toy size (one shared run; compiles are cached across the tests of this module) ---

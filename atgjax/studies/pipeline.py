@@ -18,7 +18,8 @@ a_RP drop (physics with socket–bolt contacts). `SocketSim.run_trials` is the s
 
 Simplifications (stated in the report): the hand is translated only (its orientation is the grasp's, as
 in the demonstrations); the bolt platform is static, so its features are re-observed with the tool's at
-every iteration but only the tool cluster's assignment can change; no structural search while seating.
+every iteration but only the tool cluster's assignment can change. After the seating drop the structural
+search (`atgjax.actions.search`, when `LoopConfig.search` is set) runs as a controller inside one more rollout.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import numpy as np
 from flax import struct
 
 from atgjax.actions.potentials import goals_from_features, match_features
+from atgjax.actions.search import SearchConfig, SpiralSearch
 from atgjax.aspects import DEFAULT_LOCATION_FRAMES, Aspect, AspectBank, log_likelihood
 from atgjax.sim.rollout import rollout
 from atgjax.sim.scenes import name_id
@@ -104,17 +106,52 @@ def assign_clusters(obs, policy: VVPolicy):
     return tool_c.astype(jnp.int32), target_c.astype(jnp.int32), ok
 
 
-def vv_command(obs, policy: VVPolicy, offsets=None):
+def combine_pair_moves(moves, use, combine: str = "mean", consensus_m: float = 0.005):
+    """The hand translation from the per-pair translations g_m − v_m of an a_VV (φ_V's minimiser over t).
+
+    Args:
+      moves: (M, 3) per-pair translations, world, metres; use: (M,) bool pairs found in this observation.
+      combine: "mean" (the least-squares minimiser of φ_V = Σ_m |v_m + t − g_m|², 000 §III-A5), "median"
+        (coordinate-wise median of the used pairs) or "consensus" (the largest set of pairs that agree within
+        `consensus_m` of one of them, then their mean: a pair whose feature was re-found on another part of the
+        object disagrees with the rest and is dropped; ties go to the lowest pair index).
+
+    Returns:
+      (3,) translation (0 when no pair is used), () int32 pairs that took part.
+    """
+    w = use.astype(jnp.float32)
+    if combine == "mean":
+        keep = use
+    elif combine == "median":
+        vals = jnp.where(use[:, None], moves, jnp.nan)
+        med = jnp.nanmedian(vals, axis=0)
+        n = jnp.sum(w)
+        return jnp.where(n > 0, jnp.nan_to_num(med), 0.0), n.astype(jnp.int32)
+    elif combine == "consensus":
+        dist = jnp.linalg.norm(moves[:, None, :] - moves[None, :, :], axis=-1)  # (M, M)
+        agree = (dist <= consensus_m) & use[:, None] & use[None, :]
+        support = jnp.sum(agree, axis=1)
+        best = jnp.argmax(support)
+        keep = agree[best]
+    else:
+        raise ValueError(f"combine: expected 'mean', 'median' or 'consensus', got {combine!r}")
+    wk = keep.astype(jnp.float32)
+    n = jnp.sum(wk)
+    return jnp.sum(moves * wk[:, None], axis=0) / jnp.maximum(n, 1.0), n.astype(jnp.int32)
+
+
+def vv_command(obs, policy: VVPolicy, offsets=None, combine: str = "mean", consensus_m: float = 0.005):
     """One a_VV iteration for one world: the hand translation that brings the tool features to their goals.
 
     Args:
       obs: one world's `Observation` (C clusters).
       policy: `VVPolicy`.
       offsets: (M, 3) optional replacement for policy.offsets (differentiable; used by the refinement).
+      combine, consensus_m: how the pairs' translations are combined (`combine_pair_moves`).
 
     Returns:
       delta: (3,) hand translation, world, metres (0 when the edge cannot run); ok: () bool;
-      n_pairs: () int32 pairs whose tool and target features were both found.
+      n_pairs: () int32 pairs that took part.
     """
     offsets = policy.offsets if offsets is None else offsets
     tool_c, target_c, ok = assign_clusters(obs, policy)
@@ -124,11 +161,9 @@ def vv_command(obs, policy: VVPolicy, offsets=None):
                                   obs.feature_valid[target_c], policy.target_ids)
     goal, goal_ok = goals_from_features(tgt[:, None, :], offsets, t_found[:, None])
     use = v_found & goal_ok & policy.valid
-    w = use.astype(jnp.float32)
-    n = jnp.sum(w)
-    delta = jnp.sum((goal - v) * w[:, None], axis=0) / jnp.maximum(n, 1.0)
+    delta, n = combine_pair_moves(goal - v, use, combine, consensus_m)
     ok = ok & (n > 0)
-    return jnp.where(ok, delta, 0.0), ok, n.astype(jnp.int32)
+    return jnp.where(ok, delta, 0.0), ok, n
 
 
 @dataclasses.dataclass(frozen=True)
@@ -145,6 +180,10 @@ class LoopConfig:
       seat_rollouts: rollouts of `move_steps` for the seating motion (the target is set once).
       seated_tol_m: seated when the socket tip is within this of its seated target (radial clearance 1.0 mm
         of the scene + 1.0 mm for contact/weld compliance).
+      combine, consensus_m: how an a_VV combines its pairs' translations (`combine_pair_moves`).
+      search: the structural search of the mating a_RP (`atgjax.actions.search`), None = the drop alone.
+      search_ticks: controller ticks of the search's rollout (0 = enough for the whole spiral, a descent and a
+        resumed check).
     """
 
     max_iterations: int = 2
@@ -154,6 +193,17 @@ class LoopConfig:
     move_steps: int = 50
     seat_rollouts: int = 2
     seated_tol_m: float = 0.002
+    combine: str = "mean"
+    consensus_m: float = 0.005
+    search: SearchConfig | None = None
+    search_ticks: int = 0
+
+    def search_steps(self) -> int:
+        """Physics steps of the structural search's rollout (0 = no search)."""
+        if self.search is None:
+            return 0
+        ticks = self.search_ticks or (self.search.max_ticks() + self.search.descend_ticks + 2 * self.search.check_ticks)
+        return int(ticks) * int(self.search.control_every)
 
 
 class SocketSim:
@@ -176,7 +226,11 @@ class SocketSim:
         self.slide_act = np.array([name_id(model, "actuator", n) for n in ("rh_x", "rh_y", "rh_z")], np.int32)
         # Model and parameters are jit arguments (not closed-over constants): small HLO, reusable compiles.
         self._observe = jax.jit(jax.vmap(lambda mm, d, pp, k: observe(mm, d, pp, k, pcfg), in_axes=(None, 0, None, None)))
-        self._command = jax.jit(jax.vmap(vv_command, in_axes=(0, None)))
+        self._command = jax.jit(jax.vmap(lambda o, p: vv_command(o, p, combine=lcfg.combine, consensus_m=lcfg.consensus_m),
+                                         in_axes=(0, None)))
+        self.search = None if lcfg.search is None else SpiralSearch.create(model, lcfg.search)
+        self._search = None if self.search is None else jax.jit(jax.vmap(
+            lambda mm, w, r, on: _search_one(mm, w, self.search, r, on, lcfg), in_axes=(None, 0, 0, None)))
         self.timings: dict[str, float] = {}
 
     def _tick(self, name, t0):
@@ -251,23 +305,34 @@ class SocketSim:
             delta, ok = np.asarray(delta), np.asarray(ok)
             if edge_ok0 is None:
                 edge_ok0 = ok.copy()
-            active = ~done & ok
-            iterations += active.astype(np.int32)
-            step = np.where(active[:, None], lc.gain * delta, 0.0)
-            worlds = self.move(worlds, step, lc.move_steps)
             done |= ~ok | (np.linalg.norm(delta, axis=1) < lc.converged_m)
             if done.all():
                 break
+            active = ~done
+            iterations += active.astype(np.int32)
+            step = np.where(active[:, None], lc.gain * delta, 0.0)
+            worlds = self.move(worlds, step, lc.move_steps)
         approach = self.approach_target(worlds, policy)
         err_pre = np.linalg.norm(np.asarray(socket_position(self.model, worlds.data)) - approach, axis=1)
+        rest = None
+        if self.search is not None:
+            rest = jax.vmap(lambda d: jnp.concatenate([self.search.force(d), self.search.force(d, self.search.torque_adr)]))(
+                worlds.data)
         seat = np.broadcast_to(np.asarray(policy.seat_offset, np.float32), (b, 3))
         worlds = self.move(worlds, seat, lc.move_steps)
         for _ in range(lc.seat_rollouts - 1):
             worlds = self.move(worlds, np.zeros_like(seat), lc.move_steps)
+        extra = {}
+        if self.search is not None:
+            t0 = time.perf_counter()
+            worlds, sstate = self._search(self.mjx_model, worlds, rest, jnp.any(policy.valid))
+            jax.block_until_ready(worlds.data.qpos)
+            self._tick("physics_s", t0)
+            extra = {k: np.asarray(v) for k, v in search_outputs(sstate).items()}
         seated_err = np.asarray(socket_error(self.model, worlds.data))
         success = np.asarray(is_seated(self.model, worlds.data, lc.seated_tol_m))
         return {"socket_error_m": err_pre, "seated_error_m": seated_err, "success": success,
-                "iterations": iterations, "edge_ok": edge_ok0, "worlds": worlds}
+                "iterations": iterations, "edge_ok": edge_ok0, "worlds": worlds, **extra}
 
     def approach_target(self, worlds, policy: VVPolicy) -> np.ndarray:
         """Ground truth of the a_VV's end (evaluation only; the learner never reads it): the socket tip on the
@@ -292,7 +357,7 @@ class SocketSim:
             raise ValueError("policies: no ATG has an a_VV edge")
         idle = ref.replace(valid=jnp.zeros_like(ref.valid), seat_offset=jnp.zeros_like(ref.seat_offset))
         return EpisodeStatic(self.mjx_model, self.pparams, stack_policies([idle if p is None else p for p in policies]),
-                             self.key)
+                             self.key, self.search)
 
     def sweep(self, worlds, static: EpisodeStatic, chunk: int | None = None, mesh=None) -> dict[str, np.ndarray]:
         """Every trial of `worlds` (B) under every ATG of `static` through one jitted, vmapped program, the
@@ -347,6 +412,7 @@ class EpisodeStatic:
     pparams: PerceptionParams
     policies: VVPolicy
     key: jnp.ndarray
+    search: SpiralSearch | None = None
 
 
 def _move_one(mjx_model, world, delta, slide_act, n_steps):
@@ -355,6 +421,77 @@ def _move_one(mjx_model, world, delta, slide_act, n_steps):
     batch = jax.tree_util.tree_map(lambda x: x[None], world.replace(data=world.data.replace(ctrl=ctrl)))
     out, _, _ = rollout(mjx_model, batch, n_steps, record_every=n_steps)
     return jax.tree_util.tree_map(lambda x: x[0], out)
+
+
+def closed_loop(world, obs0, observe_fn, command_fn, move_fn, measure_fn, seat_offset, n_iterations: int,
+                n_seat: int, converged_m: float, gain: float):
+    """The closed-loop a_VV followed by the demonstrated seating drop, as ONE `lax.scan` (one physics call site).
+
+        phases k = 0 .. I + R − 1 (I = n_iterations, R = n_seat):
+          k < I:  [observe (k > 0)] → command → move (nothing once converged or when the edge cannot run)
+          k = I:  measure (the a_VV's end) → move by seat_offset
+          k > I:  move by 0 (settle)
+
+    000 §III-A5: the a_VV "is executed multiple times with updated visual feature locations on the grasped
+    object until convergence": a world stops once its commanded translation is shorter than `converged_m` (or
+    its edge cannot run), at most I executions. The phase index is unbatched, so the observation's `lax.cond`
+    stays a real branch under vmap.
+
+    Args:
+      world: the state (any pytree); obs0: the first observation.
+      observe_fn(world, k) -> obs; command_fn(obs) -> (delta (3,), ok ()); move_fn(world, delta (3,)) -> world;
+      measure_fn(world) -> pytree, evaluated once at k = I.
+      seat_offset: (3,) the seating a_RP's move; gain: fraction of each command applied.
+
+    Returns:
+      (world, iterations () int32 executions, edge_ok () bool at the first iteration, measure_fn's value).
+    """
+    n_it, n_seat = int(n_iterations), int(n_seat)
+    measured0 = jax.eval_shape(measure_fn, world)
+    measured0 = jax.tree_util.tree_map(lambda sd: jnp.zeros(sd.shape, sd.dtype), measured0)
+
+    def body(carry, k):
+        w, obs, done, iters, ok0, measured = carry
+        obs = jax.lax.cond((k > 0) & (k < n_it), lambda: observe_fn(w, k), lambda: obs)
+        delta, ok = command_fn(obs)
+        vv = k < n_it
+        ok0 = jnp.where(k == 0, ok, ok0)
+        # converged (the command is under the tolerance) or not executable: this world stops before moving
+        done = jnp.where(vv, done | ~ok | (jnp.linalg.norm(delta) < converged_m), done)
+        active = vv & ~done
+        now = measure_fn(w)
+        measured = jax.tree_util.tree_map(lambda a, b: jnp.where(k == n_it, a, b), now, measured)
+        move = jnp.where(active, gain * delta, 0.0)
+        move = jnp.where(k == n_it, seat_offset, move)
+        w = move_fn(w, move)
+        return (w, obs, done, iters + active.astype(jnp.int32), ok0, measured), None
+
+    init = (world, obs0, jnp.asarray(False), jnp.asarray(0, jnp.int32), jnp.asarray(False), measured0)
+    (w, _, _, iters, ok0, measured), _ = jax.lax.scan(body, init, jnp.arange(n_it + n_seat))
+    return w, iters, ok0, measured
+
+
+def _search_one(mjx_model, world, search: SpiralSearch, rest, enabled, lc: LoopConfig):
+    """The structural search's rollout for one world after the seating drop (sensors fresh at every tick).
+
+    Args: rest: (6,) wrist force and torque with the tool hanging free; enabled: () bool (False: the search idles).
+    Returns: (world, `SearchState`).
+    """
+    state = search.start(world.data, rest[:3], rest[3:], enabled)
+    batch = jax.tree_util.tree_map(lambda x: x[None], world)
+    ce = int(lc.search.control_every)
+    out, sstate, _ = rollout(mjx_model, batch, lc.search_steps(), controller=search,
+                             controller_state=jax.tree_util.tree_map(lambda x: x[None], state), control_every=ce,
+                             record_every=ce)
+    return jax.tree_util.tree_map(lambda x: x[0], out), jax.tree_util.tree_map(lambda x: x[0], sstate)
+
+
+def search_outputs(sstate) -> dict:
+    """The per-trial columns of a finished search: what the robot believes (`search_found`: it checked the
+    socket seated), whether it searched at all (`search_needed`: the socket rested on something after the
+    drop), spiral points visited and the final mode (`atgjax.actions.search.MODE_NAMES`)."""
+    return {"search_found": sstate.found, "search_needed": sstate.blocked0, "search_points": sstate.points,
+            "search_mode": sstate.mode}
 
 
 def episode(world, st: EpisodeStatic, ec: EpisodeConfig):
@@ -391,31 +528,32 @@ def _episode(world, st: EpisodeStatic, ec: EpisodeConfig):
     up = jnp.asarray([0.0, 0.0, ec.approach_height_m], jnp.float32)
 
     def per_atg(policy):
-        def body(carry, k):
-            w, obs, done, iters, ok0, err = carry
-            # a fresh observation before every a_VV iteration after the first (skipped otherwise)
-            obs = jax.lax.cond((k > 0) & (k < n_it),
-                               lambda: observe(m, w.data, st.pparams, jax.random.fold_in(st.key, k), ec.pcfg)[0],
-                               lambda: obs)
-            delta, ok, _ = vv_command(obs, policy)
-            vv = k < n_it
-            active = vv & ~done & ok
-            ok0 = jnp.where(k == 0, ok, ok0)
-            done = jnp.where(vv, done | ~ok | (jnp.linalg.norm(delta) < lc.converged_m), done)
-            # the a_VV's end: measured once, before the seat drop
-            sock = w.data.site_xpos[ec.socket_site]
-            err = jnp.where(k == n_it, jnp.linalg.norm(sock - (w.data.site_xpos[ec.bolt_site] + up)), err)
-            move = jnp.where(active, lc.gain * delta, 0.0)
-            move = jnp.where(k == n_it, policy.seat_offset, move)
-            w = _move_one(m, w, move, ec.slide_act, lc.move_steps)
-            return (w, obs, done, iters + active.astype(jnp.int32), ok0, err), None
+        def observe_fn(w, k):
+            return observe(m, w.data, st.pparams, jax.random.fold_in(st.key, k), ec.pcfg)[0]
 
-        init = (world, obs0, jnp.asarray(False), jnp.asarray(0, jnp.int32), jnp.asarray(False), jnp.asarray(0.0))
-        (w, _, _, iters, ok0, err), _ = jax.lax.scan(body, init, jnp.arange(n_it + n_seat))
+        def command_fn(obs):
+            delta, ok, _ = vv_command(obs, policy, combine=lc.combine, consensus_m=lc.consensus_m)
+            return delta, ok
+
+        def measure_fn(w):  # the a_VV's end (Fig. 11's metric) and the wrist load with the tool hanging free
+            err = jnp.linalg.norm(w.data.site_xpos[ec.socket_site] - (w.data.site_xpos[ec.bolt_site] + up))
+            rest = (jnp.zeros((6,), jnp.float32) if st.search is None else
+                    jnp.concatenate([st.search.force(w.data), st.search.force(w.data, st.search.torque_adr)]))
+            return err, rest
+
+        def move_fn(w, delta):
+            return _move_one(m, w, delta, ec.slide_act, lc.move_steps)
+
+        w, iters, ok0, (err, rest) = closed_loop(world, obs0, observe_fn, command_fn, move_fn, measure_fn,
+                                                 policy.seat_offset, n_it, n_seat, lc.converged_m, lc.gain)
+        out = {}
+        if st.search is not None:  # the mating a_RP's structural search (an edge whose policy learned nothing: idle)
+            w, sstate = _search_one(m, w, st.search, rest, jnp.any(policy.valid), lc)
+            out = search_outputs(sstate)
         seated_target = w.data.site_xpos[ec.bolt_site] - jnp.asarray([0.0, 0.0, ec.seated_drop_m], jnp.float32)
         seated_err = jnp.linalg.norm(w.data.site_xpos[ec.socket_site] - seated_target)
         return {"socket_error_m": err, "seated_error_m": seated_err, "success": seated_err <= lc.seated_tol_m,
-                "iterations": iters, "edge_ok": ok0}
+                "iterations": iters, "edge_ok": ok0, **out}
 
     return jax.vmap(per_atg)(st.policies)
 

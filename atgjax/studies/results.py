@@ -37,9 +37,15 @@ TRIAL_COLUMNS = (
     "socket_error_m",
     "success",
     "iterations",
+    "seated_error_m",
+    "search_needed",
+    "search_found",
 )
-_INT_COLUMNS = ("pool", "n_demos", "trial", "success", "iterations")
-_LEGACY_COLUMNS = TRIAL_COLUMNS[1:]  # before demonstration pools (read back as pool 0)
+_INT_COLUMNS = ("pool", "n_demos", "trial", "success", "iterations", "search_needed", "search_found")
+# Earlier layouts, read back with defaults: before the structural search's columns, and before pools (pool 0).
+_NO_SEARCH_COLUMNS = TRIAL_COLUMNS[:11]
+_LEGACY_COLUMNS = _NO_SEARCH_COLUMNS[1:]
+_DEFAULTS = {"pool": 0, "seated_error_m": float("nan"), "search_needed": 0, "search_found": 0}
 MAIN_VARIANT = "main"
 
 
@@ -116,21 +122,28 @@ class TrialStore:
 
 
 def trial_rows(n_demos: int, trials, perturbations, socket_error_m, success, iterations,
-               pool: int = 0) -> list[dict[str, Any]]:
+               pool: int = 0, seated_error_m=None, search_needed=None, search_found=None) -> list[dict[str, Any]]:
     """Rows for a chunk of trials of one ATG.
 
     Args:
       n_demos: demonstrations the ATG was built from (the first n of its pool).
       trials: (T,) trial indices into the grid.
       perturbations: (T, 5) rows (r_x, r_y, r_theta, b_x, b_y), metres / radians.
-      socket_error_m: (T,) metres. success: (T,) bool. iterations: (T,) a_VV iterations used.
+      socket_error_m: (T,) metres (after the a_VV, before seating: Fig. 11's metric). success: (T,) bool seated
+        (simulator truth). iterations: (T,) a_VV iterations used.
       pool: the demonstration pool the ATG was learned from.
+      seated_error_m: (T,) socket tip to its seated pose at the end, metres (None: NaN).
+      search_needed, search_found: (T,) bool the structural search ran / the robot's own check found the socket
+        seated (None: 0, no search).
     """
     trials = np.asarray(trials).reshape(-1)
     pert = np.asarray(perturbations, dtype=np.float64).reshape(trials.size, 5)
     err = np.asarray(socket_error_m, dtype=np.float64).reshape(-1)
     ok = np.asarray(success).reshape(-1)
     its = np.asarray(iterations).reshape(-1)
+    seated = np.full(trials.size, np.nan) if seated_error_m is None else np.asarray(seated_error_m, np.float64).reshape(-1)
+    needed = np.zeros(trials.size, bool) if search_needed is None else np.asarray(search_needed, bool).reshape(-1)
+    found = np.zeros(trials.size, bool) if search_found is None else np.asarray(search_found, bool).reshape(-1)
     return [
         {
             "pool": int(pool),
@@ -144,6 +157,9 @@ def trial_rows(n_demos: int, trials, perturbations, socket_error_m, success, ite
             "socket_error_m": float(err[i]),
             "success": int(bool(ok[i])),
             "iterations": int(its[i]),
+            "seated_error_m": float(seated[i]),
+            "search_needed": int(bool(needed[i])),
+            "search_found": int(bool(found[i])),
         }
         for i in range(trials.size)
     ]
@@ -168,14 +184,14 @@ def read_csv(path: str | Path) -> list[dict[str, Any]]:
     with open(path, encoding="utf-8", newline="") as f:
         reader = csv.reader(f)
         header = tuple(next(reader, ()))
-        if header not in (TRIAL_COLUMNS, _LEGACY_COLUMNS):
+        if header not in (TRIAL_COLUMNS, _NO_SEARCH_COLUMNS, _LEGACY_COLUMNS):
             raise ValueError(f"{path}: expected columns {TRIAL_COLUMNS}, got {header}")
         out = []
         for rec in reader:
             if not rec:
                 continue
             row = {c: (int(v) if c in _INT_COLUMNS else float(v)) for c, v in zip(header, rec)}
-            out.append({"pool": 0, **row} if header == _LEGACY_COLUMNS else row)
+            out.append({**_DEFAULTS, **row})
     return out
 
 
@@ -195,6 +211,8 @@ def summarize_errors(rows: list[dict[str, Any]]) -> dict[int, dict[str, float]]:
         err = np.asarray([r["socket_error_m"] for r in by_n[n]], dtype=np.float64)
         ok = np.asarray([r["success"] for r in by_n[n]], dtype=np.float64)
         its = np.asarray([r["iterations"] for r in by_n[n]], dtype=np.float64)
+        needed = np.asarray([r.get("search_needed", 0) for r in by_n[n]], dtype=bool)
+        found = np.asarray([r.get("search_found", 0) for r in by_n[n]], dtype=bool)
         out[n] = {
             "n_trials": int(err.size),
             "mean_error_m": float(np.mean(err)),
@@ -204,6 +222,11 @@ def summarize_errors(rows: list[dict[str, Any]]) -> dict[int, dict[str, float]]:
             "success_rate": float(np.mean(ok)),
             "successes": int(np.sum(ok)),
             "mean_iterations": float(np.mean(its)),
+            # the structural search: how often it was needed, what the robot's check reported, and reports of a
+            # seated socket that the simulator contradicts
+            "search_needed_fraction": float(np.mean(needed)),
+            "reported_seated": int(np.sum(found)),
+            "false_seated_reports": int(np.sum(found & (ok < 0.5))),
         }
         pools = np.asarray([int(r.get("pool", 0)) for r in by_n[n]])
         ids = sorted(set(pools.tolist()))

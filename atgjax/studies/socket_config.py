@@ -77,11 +77,35 @@ def default_config() -> dict[str, Any]:
             "stability_tol_m": 0.05,  # a tool feature is "held rigidly" if it moves less than this in the hand
         },
         "controller": {
-            "max_iterations": 2,  # a_VV executions (each with a fresh observation) at most
-            "converged_m": 0.002,  # stop when the commanded hand translation is shorter than this
+            # The closed-loop a_VV (000 §III-A5: "executed multiple times with updated visual feature locations on
+            # the grasped object until convergence"): at most max_iterations executions, each with a fresh
+            # observation, stopping once the commanded translation is shorter than converged_m.
+            "max_iterations": 4,
+            "converged_m": 0.001,
             "gain": 1.0,  # fraction of the solved correction applied per iteration
             "move_steps": 50,  # physics steps (5 ms) per hand move; every rollout has this length (one compile)
             "seat_rollouts": 2,  # rollouts of move_steps for the seating a_RP drop
+            # How an a_VV combines its pairs' translations: "mean" (φ_V's least-squares minimiser), "median", or
+            # "consensus" (the largest group of pairs agreeing within consensus_m, averaged: a feature re-found on
+            # another part of the object is outvoted); see atgjax.studies.pipeline.combine_pair_moves.
+            "combine": "consensus",
+            "consensus_m": 0.005,
+        },
+        # The mating a_RP's structural search (000 §III-A5, §IV-A; atgjax.actions.search): after the demonstrated
+        # drop, if the wrist load says the socket rests on something, a spiral in the bolt's plane with a
+        # force-controlled (compliant) descent until the socket drops, then a sideways probe checks it is seated
+        # (the robot's own verdict, reported beside the simulator's truth).
+        "search": {
+            "enabled": True,
+            "radius_m": 0.006,  # spiral radius
+            "pitch_m": 0.0015,  # between turns (the socket's radial clearance is 1.0 mm)
+            "step_m": 0.001,  # along the spiral per control tick
+            "press_n": 4.0,  # contact load held while searching
+            "block_n": 3.0,  # load after the drop above which the socket rests on something
+            "drop_m": 0.005,  # fall below the search's highest point that means "dropped in"
+            "wiggle_m": 0.003,  # the seating check's sideways probe
+            "wiggle_n": 2.0,  # ... seated when the load along the probe exceeds this
+            "control_every": 5,  # physics steps per control tick
         },
         "metric": {
             # Success = seated: socket tip within this of its seated pose (scene radial clearance 1.0 mm
@@ -153,6 +177,11 @@ def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
         raise ValueError(f"vision.precision: expected 'highest' or 'default', got {cfg['vision']['precision']!r}")
     if int(cfg["controller"]["max_iterations"]) < 1:
         raise ValueError(f"controller.max_iterations: expected >= 1, got {cfg['controller']['max_iterations']}")
+    if cfg["controller"]["combine"] not in ("mean", "median", "consensus"):
+        raise ValueError(f"controller.combine: expected 'mean', 'median' or 'consensus', got {cfg['controller']['combine']!r}")
+    if not float(cfg["controller"]["consensus_m"]) > 0:
+        raise ValueError(f"controller.consensus_m: expected > 0 metres, got {cfg['controller']['consensus_m']}")
+    search_config(cfg)  # raises ValueError naming the bad search.* key
     if int(cfg["action"]["n_pairs"]) < 1:
         raise ValueError(f"action.n_pairs: expected >= 1, got {cfg['action']['n_pairs']}")
     ppc = cfg["run"]["pools_per_call"]
@@ -161,6 +190,21 @@ def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
     if int(cfg["run"]["chunk_trials"]) < 1:
         raise ValueError(f"run.chunk_trials: expected >= 1, got {cfg['run']['chunk_trials']}")
     return cfg
+
+
+def search_config(cfg: dict[str, Any]):
+    """The `atgjax.actions.search.SearchConfig` of a config's `search` section (None when disabled)."""
+    from atgjax.actions.search import SearchConfig
+
+    sc = dict(cfg["search"])
+    if not isinstance(sc.get("enabled"), bool):
+        raise ValueError(f"search.enabled: expected true or false, got {sc.get('enabled')!r}")
+    if not sc.pop("enabled"):
+        return None
+    try:
+        return SearchConfig(**{k: (int(v) if k == "control_every" else float(v)) for k, v in sc.items()})
+    except (TypeError, ValueError) as exc:
+        raise ValueError(str(exc)) from None
 
 
 def config_fingerprint(cfg: dict[str, Any]) -> dict[str, Any]:

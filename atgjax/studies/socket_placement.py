@@ -23,7 +23,7 @@ import numpy as np
 
 from atgjax.studies import grid as grid_mod
 from atgjax.studies import results as res
-from atgjax.studies.socket_config import config_fingerprint, default_config, resolve_config
+from atgjax.studies.socket_config import config_fingerprint, default_config, resolve_config, search_config
 from atgjax.utils.io import atomic_write_json
 from atgjax.utils.provenance import git_sha
 
@@ -66,7 +66,8 @@ def build_sim(cfg: dict[str, Any]):
     ct = cfg["controller"]
     lcfg = LoopConfig(max_iterations=int(ct["max_iterations"]), converged_m=float(ct["converged_m"]),
                       gain=float(ct["gain"]), move_steps=int(ct["move_steps"]), seat_rollouts=int(ct["seat_rollouts"]),
-                      seated_tol_m=float(cfg["metric"]["seated_tol_m"]))
+                      seated_tol_m=float(cfg["metric"]["seated_tol_m"]), combine=str(ct["combine"]),
+                      consensus_m=float(ct["consensus_m"]), search=search_config(cfg))
     sim = SocketSim(model, perception_params(model, params), pcfg, lcfg, seed=int(cfg["seed"]))
     sim.approach_height_m = float(cfg["demos"]["approach_height_m"])
     return sim, identity
@@ -228,9 +229,10 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
             out = sim.sweep(worlds, static, chunk)  # (chunk, ATGs of this call, padded ATG columns never read)
             for col, a in todo:
                 p, _, csv_v, n = jobs[a]
+                search = {k: out[k][:m, col] for k in ("search_needed", "search_found") if k in out}
                 new_rows.setdefault(csv_v, []).extend(res.trial_rows(
                     n, sel_trials, full_grid[sel_trials], out["socket_error_m"][:m, col], out["success"][:m, col],
-                    out["iterations"][:m, col], pool=p))
+                    out["iterations"][:m, col], pool=p, seated_error_m=out["seated_error_m"][:m, col], **search))
         for csv_v, rows in new_rows.items():
             store.add(csv_v, rows)
         done_trials += len(sel_trials)
@@ -334,7 +336,9 @@ SIMPLIFICATIONS = [
     "Features are conv5-only (8 per cluster) because the untrained embedded weights give conv4/conv3 tuple ids "
     "that do not repeat across scenes; a distilled a_VV keeps only pairs whose tuples are seen in every "
     "demonstration, so more demonstrations can leave fewer pairs.",
-    "The seating a_RP has no structural search.",
+    "The seating a_RP's structural search (atgjax.actions.search) is a spiral with a force-controlled descent and a "
+    "sideways seating check, reading the wrist force sensor and the hand's slides (when enabled in the config); "
+    "success is the simulator's truth, the robot's own verdict is reported beside it.",
     "The embedded AlexNet weights are an untrained seeded initialisation unless a weights file is given.",
 ]
 

@@ -1,0 +1,145 @@
+"""The closed-loop a_VV and the mating a_RP's structural search (000 §III-A5, §IV-A).
+
+- the spiral's geometry (a plain-NumPy check of coverage and spacing);
+- the a_VV's robust combination of pair translations on hand-built cases;
+- the closed loop converges on a toy world where one execution does not (a 60 % actuator);
+- the force-controlled spiral search in MJX on the socket scene: it seats a socket offset by less than its radius,
+  gives up cleanly beyond it, and never reports "seated" unless the simulator agrees.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from atgjax.actions.search import DONE, SearchConfig, spiral_offsets
+from atgjax.studies.pipeline import closed_loop, combine_pair_moves
+
+
+def test_spiral_starts_at_the_centre_covers_the_disc_and_keeps_its_spacing():
+    pts = spiral_offsets(0.006, 0.0015, 0.001)
+    assert np.allclose(pts[0], 0.0)
+    r = np.linalg.norm(pts, axis=1)
+    assert r.max() <= 0.006 + 1e-9 and r.max() > 0.006 - 0.0015
+    steps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    assert steps.max() <= 0.001 + 1e-6  # chords are never longer than the arc step
+    # Coverage: every point of the disc of radius R − pitch lies within pitch / 2 + step of a spiral point.
+    g = np.stack(np.meshgrid(np.linspace(-0.0045, 0.0045, 41), np.linspace(-0.0045, 0.0045, 41)), -1).reshape(-1, 2)
+    g = g[np.linalg.norm(g, axis=1) <= 0.0045]
+    nearest = np.min(np.linalg.norm(g[:, None, :] - pts[None, :, :], axis=-1), axis=1)
+    assert nearest.max() <= 0.0015 / 2 + 0.001
+    assert spiral_offsets(0.0, 0.0015, 0.001).shape == (1, 2)
+    with pytest.raises(ValueError, match="pitch_m"):
+        spiral_offsets(0.006, 0.0, 0.001)
+    with pytest.raises(ValueError, match="search.press_n"):
+        SearchConfig(press_n=0.0)
+
+
+def test_pair_moves_mean_median_and_consensus():
+    # Four pairs agree on (1, 0, 0) mm ± 0.2 mm; pair 4 re-found its feature on another part: (20, 0, 0) mm;
+    # pair 5 is not found (its value must not count).
+    mm = 1e-3
+    moves = jnp.asarray([[1.0, 0.0, 0.0], [1.2, 0.0, 0.0], [0.8, 0.0, 0.0], [1.0, 0.2, 0.0], [20.0, 0.0, 0.0],
+                         [-50.0, 0.0, 0.0]]) * mm
+    use = jnp.asarray([True, True, True, True, True, False])
+    mean, n = combine_pair_moves(moves, use, "mean")
+    # mean of the five used: x = (1 + 1.2 + 0.8 + 1 + 20) / 5 = 4.8 mm, y = 0.2 / 5 = 0.04 mm
+    np.testing.assert_allclose(np.asarray(mean) / mm, [4.8, 0.04, 0.0], atol=1e-5)
+    assert int(n) == 5
+    med, n = combine_pair_moves(moves, use, "median")
+    np.testing.assert_allclose(np.asarray(med) / mm, [1.0, 0.0, 0.0], atol=1e-5)  # medians of {.8,1,1,1.2,20}, {0,..,.2}
+    cons, n = combine_pair_moves(moves, use, "consensus", consensus_m=0.5 * mm)
+    # pair 0 agrees with pairs 1, 2, 3 (distances 0.2, 0.2, 0.2 mm) -> mean of pairs 0-3 = (1, 0.05, 0)
+    np.testing.assert_allclose(np.asarray(cons) / mm, [1.0, 0.05, 0.0], atol=1e-5)
+    assert int(n) == 4
+    zero, n = combine_pair_moves(moves, jnp.zeros(6, bool), "consensus")
+    assert int(n) == 0 and np.allclose(np.asarray(zero), 0.0)
+    with pytest.raises(ValueError, match="combine"):
+        combine_pair_moves(moves, use, "vote")
+
+
+def _toy_loop(n_iterations, efficiency=0.6):
+    """A world that is a point; the command is the vector to the goal, the actuator moves only 60 % of it."""
+    goal = jnp.asarray([0.05, -0.02, 0.01])
+
+    def observe_fn(w, k):
+        return w  # the observation is the point itself
+
+    def command_fn(obs):
+        return goal - obs, jnp.asarray(True)
+
+    def move_fn(w, delta):
+        return w + efficiency * delta
+
+    def measure_fn(w):
+        return jnp.linalg.norm(w - goal)
+
+    return jax.jit(lambda w0: closed_loop(w0, w0, observe_fn, command_fn, move_fn, measure_fn, jnp.zeros(3),
+                                          n_iterations, 1, 0.001, 1.0))
+
+
+def test_closed_loop_converges_where_one_iteration_does_not():
+    w0 = jnp.zeros(3)
+    start = float(np.linalg.norm([0.05, -0.02, 0.01]))  # 54.8 mm
+    _, it1, ok, err1 = _toy_loop(1)(w0)
+    # one execution leaves 40 % of the error: 21.9 mm
+    assert float(err1) == pytest.approx(0.4 * start, rel=1e-5) and int(it1) == 1 and bool(ok)
+    _, it8, _, err8 = _toy_loop(8)(w0)
+    # k executions leave 0.4^k of it; the loop stops once the command (0.4^k · 54.8 mm) is under 1 mm: k = 5
+    # (0.4^4 · 54.8 = 1.40 mm is still commanded, 0.4^5 · 54.8 = 0.56 mm is not), so 5 executions, 0.22 mm left
+    assert int(it8) == 5
+    assert float(err8) == pytest.approx(0.4 ** 5 * start, rel=1e-4)
+
+
+@pytest.fixture(scope="module")
+def searched():
+    """Three socket-scene worlds after the a_VV put the socket 10 mm above the bolt, off its axis by 3 mm (inside
+    the 6 mm spiral), 12 mm (the socket rests on the bolt, out of the spiral's reach) and 30 mm (beside the bolt),
+    the demonstrated seating drop, then the structural search as the study runs it."""
+    from mujoco import mjx
+
+    from atgjax.sim.rollout import rollout
+    from atgjax.sim.scenes import DIMENSIONS, build_model, name_id
+    from atgjax.sim.truth import bolt_position, is_seated, socket_position
+    from atgjax.sim.worlds import Perturbation, make_worlds
+    from atgjax.studies.pipeline import LoopConfig, _search_one
+    from atgjax.actions.search import SpiralSearch
+
+    model = build_model("socket_placement")
+    mm = mjx.put_model(model)
+    acts = [name_id(model, "actuator", n) for n in ("rh_x", "rh_y", "rh_z")]
+    offsets = np.array([[0.003, 0.0], [0.012, 0.0], [0.03, 0.0]])
+    b = len(offsets)
+    worlds = make_worlds(model, Perturbation.create(np.zeros((b, 2)), np.zeros(b), np.zeros((b, 2))), mjx_model=mm)
+
+    def move(w, delta):
+        ctrl = w.data.ctrl.at[:, acts].add(jnp.asarray(delta, jnp.float32))
+        return rollout(mm, w.replace(data=w.data.replace(ctrl=ctrl)), 50, record_every=50)[0]
+
+    worlds = move(worlds, np.zeros((b, 3)))  # settle the grasp
+    for _ in range(2):  # servo the socket over the bolt (ground truth), then offset it
+        d = np.asarray(bolt_position(model, worlds.data)) + [0.0, 0.0, 0.01] - np.asarray(socket_position(model, worlds.data))
+        d[:, :2] += offsets
+        worlds = move(worlds, d)
+    cfg = SearchConfig()
+    search = SpiralSearch.create(model, cfg)
+    rest = jax.vmap(lambda d: jnp.concatenate([search.force(d), search.force(d, search.torque_adr)]))(worlds.data)
+    drop = 0.01 + DIMENSIONS["bolt_height_above_plate"] + 0.003
+    worlds = move(worlds, np.tile([0.0, 0.0, -drop], (b, 1)))
+    worlds = move(worlds, np.zeros((b, 3)))
+    lc = LoopConfig(search=cfg)
+    out, state = jax.jit(jax.vmap(lambda w, r: _search_one(mm, w, search, r, True, lc)))(worlds, rest)
+    return np.asarray(is_seated(model, out.data)), jax.tree_util.tree_map(np.asarray, state)
+
+
+def test_search_seats_inside_its_radius_gives_up_beyond_and_never_reports_falsely(searched):
+    seated, state = searched
+    assert seated.tolist() == [True, False, False]
+    assert state.found.tolist() == [True, False, False]
+    assert bool(state.blocked0[0]) and bool(state.blocked0[1])  # the drop left the socket resting on the bolt
+    # beyond the spiral: false drops are caught by the check, the search resumes and finally stops (GAVE_UP),
+    # or its tick budget ends mid-cycle; either way it never finishes as DONE (seated)
+    assert int(state.mode[1]) != DONE and int(state.points[1]) > 0
+    assert not np.any(state.found & ~seated)  # never "seated" unless the simulator agrees
