@@ -37,6 +37,10 @@ ICRA'17 (paper 001) §III-A, localized as in ICRA'18 (paper 000) §III-A2. Readi
 7. xyz: the camera-frame point of the valid-depth pixel inside `point_mask` nearest to uv.
 8. valid = response > 0, a non-zero guided gradient, and such a depth pixel exists; invalid slots are never
    NaN (uv, xyz = 0).
+9. Alternatives to reading 6, for measuring localisation (the trace and ids are the same):
+   `localize="cell"`: uv = the receptive-field centre of the feature's lowest unit (`receptive_field_grid`), no
+   guided backprop; valid = response > 0 and a depth pixel exists. `localize="peak"` (backprop "windows"): uv =
+   the centre of the pixel where w of reading 6 is largest, instead of w's mean.
 """
 
 from __future__ import annotations
@@ -187,10 +191,22 @@ def _localize(params, arch, inputs, outputs, masks, layer, units_yx, channels, c
     return jax.vmap(one)(units_yx, channels)
 
 
-def _localize_windows(params, plan, fwd, layer, units_yx, channels, transpose, dtype):
-    """`_localize` on exact windows, all U units in one batched backward chain (`guided_windows`)."""
+def _localize_windows(params, plan, fwd, layer, units_yx, channels, transpose, dtype, peak=False):
+    """`_localize` on exact windows, all U units in one batched backward chain (`guided_windows`); peak=True
+    returns the centre of the window's largest-|gradient| pixel instead of the mean (reading 9)."""
     start, grad = guided_windows(params, plan, fwd, layer, units_yx, channels, transpose=transpose, dtype=dtype)
-    return window_centroids(start, grad)
+    return _window_peaks(start, grad) if peak else window_centroids(start, grad)
+
+
+def _window_peaks(start, grad):
+    """Pixel centre (U, 2) (u, v) of the maximum of Σ_colour |grad| over each window (first in row-major order on
+    ties), and the window's gradient mass (U,)."""
+    w = jnp.sum(jnp.abs(grad), axis=-1)  # (U, m_h, m_w)
+    flat = jnp.argmax(w.reshape(w.shape[0], -1), axis=1)
+    rows = start[:, 0].astype(jnp.float32) + (flat // w.shape[2]).astype(jnp.float32) + 0.5
+    cols = start[:, 1].astype(jnp.float32) + (flat % w.shape[2]).astype(jnp.float32) + 0.5
+    total = jnp.sum(w, axis=(1, 2))
+    return jnp.where((total > 0)[:, None], jnp.stack([cols, rows], axis=-1), 0.0), total
 
 
 def _nearest_points(uv, points, candidates):
@@ -241,9 +257,25 @@ def _check_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask):
 
 
 BACKPROPS = ("windows", "crops")
+LOCALIZE = ("guided", "cell", "peak")
 
 
-def _trace(params, rgb, mask, n_per_layer, arch, crop, backprop="windows", transpose="auto", dtype=None):
+def _cell_centres(units, level, arch):
+    """uv (K, 2) (u right, v down, continuous pixels) of the receptive-field centres of each feature's lowest unit
+    `units` (K, 2) (row, col on its layer's grid), level (K,) 5, 4 or 3 (reading 9)."""
+    grid = receptive_field_grid(arch)
+    stride = jnp.zeros(level.shape, jnp.float32)
+    offset = jnp.zeros(level.shape, jnp.float32)
+    for lv in (5, 4, 3):
+        s, o = grid[f"conv{lv}"]
+        stride = jnp.where(level == lv, jnp.float32(s), stride)
+        offset = jnp.where(level == lv, jnp.float32(o), offset)
+    rc = offset[:, None] + stride[:, None] * units.astype(jnp.float32)  # (K, 2) (row, col)
+    return rc[:, ::-1]
+
+
+def _trace(params, rgb, mask, n_per_layer, arch, crop, backprop="windows", transpose="auto", dtype=None,
+           peak=False):
     """Masked forward, tree trace and guided-backprop pixels; a dict with ids, level, response, uv, mass,
     units (K, 2) (each feature's lowest unit on its layer's grid) and the forward tensors.
 
@@ -266,7 +298,7 @@ def _trace(params, rgb, mask, n_per_layer, arch, crop, backprop="windows", trans
         fwd = window_inputs(plan, outputs, masks)
 
         def localize(layer, units_yx, channels):
-            return _localize_windows(params, plan, fwd, layer, units_yx, channels, transpose, dtype)
+            return _localize_windows(params, plan, fwd, layer, units_yx, channels, transpose, dtype, peak)
     else:
         def localize(layer, units_yx, channels):
             return _localize(params, arch, inputs, outputs, masks, layer, units_yx, channels, crop)
@@ -356,11 +388,12 @@ def hierarchical_features(
     backprop: str = "windows",
     transpose: str | tuple[str, ...] = "auto",
     backward_dtype=None,
+    localize: str = "guided",
 ) -> HierarchicalFeatures:
     """Hierarchical CNN features of one masked RGB-D view (ICRA'17 §III-A; readings in the module docstring).
 
     Unbatched; jit- and vmap-able (vmap over images, or over the cluster masks of one image). `n_per_layer`,
-    `arch`, `crop`, `backprop`, `transpose` and `backward_dtype` are static.
+    `arch`, `crop`, `backprop`, `transpose`, `backward_dtype` and `localize` are static.
 
     Args:
       params: AlexNet parameters (conv1..conv5).
@@ -384,6 +417,9 @@ def hierarchical_features(
         per layer; see `guided_windows.transpose_conv`).
       backward_dtype: "windows" only: None (float32) or jnp.bfloat16 for the localization's transposed
         convolutions (the trace and ids stay float32; pixels move by a fraction of a pixel).
+      localize: "guided" (default: the guided-backprop mean pixel, reading 6), "cell" (the receptive-field
+        centre of the feature's lowest unit, no guided backprop) or "peak" (the guided map's largest pixel;
+        backprop "windows" only): reading 9, alternatives for the repeatability benchmark.
 
     Returns:
       `HierarchicalFeatures` with K = N5 + N5·N4 + N5·N4·N3 slots: ids (K, 3) int32, level (K,) int32,
@@ -394,8 +430,19 @@ def hierarchical_features(
       TypeError: `camera` is not a `Camera`.
     """
     _check_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask)
+    if localize not in LOCALIZE:
+        raise ValueError(f"localize: expected one of {LOCALIZE}, got {localize!r}")
+    if localize == "peak" and not (backprop == "windows" and crop):
+        raise ValueError(f"localize: 'peak' needs backprop='windows' and crop=True, got backprop={backprop!r}, "
+                         f"crop={crop!r}")
     mask = jnp.asarray(mask, jnp.float32)
-    tr = _trace(params, rgb, mask, n_per_layer, arch, crop, backprop, transpose, backward_dtype)
+    if localize == "cell":
+        tr = _trace(params, rgb, mask, n_per_layer, arch, crop, backprop="none")
+        tr["uv"] = _cell_centres(tr["units"], tr["level"], arch)
+        tr["mass"] = jnp.ones_like(tr["response"])
+    else:
+        tr = _trace(params, rgb, mask, n_per_layer, arch, crop, backprop, transpose, backward_dtype,
+                    peak=localize == "peak")
     ids, level, response, uv, mass = tr["ids"], tr["level"], tr["response"], tr["uv"], tr["mass"]
 
     points, depth_ok = depth_to_points(jnp.asarray(depth, jnp.float32), camera)
