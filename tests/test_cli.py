@@ -37,6 +37,11 @@ def test_help_lists_every_command(capsys):
     (["run", "configs/socket_placement.yaml", "--set", "vision.features=sift"], "vision.features"),
     (["run", "configs/socket_placement.yaml", "--set", "novalue"], "--set: expected key=value"),
     (["run", "configs/socket_placement_quick.yaml", "--set", "camera.width_px=32"], "camera.width_px"),
+    (["run", "configs/socket_placement_quick.yaml", "--set", "vision.weights=tests/no_such_weights.npz"],
+     "vision.weights"),
+    (["run", "configs/socket_placement_quick.yaml", "--set", "vision.weights=README.md"], "vision.weights"),
+    (["run", "configs/socket_placement.yaml", "--set", "search.press_n=-1"], "search.press_n"),
+    (["run", "configs/socket_placement.yaml", "--set", "controller.combine=vote"], "controller.combine"),
     (["run", "configs/pose_estimation.yaml", "--set", "likelihood.main=zz"], "likelihood.main"),
     (["run", "configs/pose_estimation.yaml", "--set", "protocol.bogus=1"], "unknown key 'protocol.bogus'"),
 ])

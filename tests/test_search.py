@@ -143,3 +143,18 @@ def test_search_seats_inside_its_radius_gives_up_beyond_and_never_reports_falsel
     # or its tick budget ends mid-cycle; either way it never finishes as DONE (seated)
     assert int(state.mode[1]) != DONE and int(state.points[1]) > 0
     assert not np.any(state.found & ~seated)  # never "seated" unless the simulator agrees
+
+
+def test_goal_checks_on_hand_built_curves():
+    from atgjax.studies.report import goal_checks
+
+    main = {1: {"mean_error_m": 0.020, "success_rate": 0.2}, 2: {"mean_error_m": 0.004, "success_rate": 0.9},
+            3: {"mean_error_m": 0.006, "success_rate": 0.7}}
+    t2 = {"distilled": {"rate": 0.9}, "single_1": {"rate": 0.2}, "single_2": {"rate": 0.95}}
+    g = goal_checks(main, t2)
+    # n=1 / mean(n>=2) = 0.020 / 0.005 = 4x (met); spread (0.006 - 0.004) / 0.005 = 40 % (not met);
+    # distilled 0.9 is not above single demo 2's 0.95 (not met); n=3 mates 70 % < 80 % (not met)
+    assert g["mean error n=1 >= 2x mean over n>=2"]["met"]
+    assert not g["flat over n=2..5 (spread <= 30 %)"]["met"]
+    assert not g["distilled mating >= 0.727 and above both single-demo ATGs"]["met"]
+    assert not g["mating >= 80 % at every n >= 2"]["met"]

@@ -17,6 +17,23 @@ def test_atomic_write_json_leaves_no_temp_files(tmp_path):
     assert [p.name for p in path.parent.iterdir()] == ["out.json"]
 
 
+def test_atomic_writes_keep_the_mode_a_plain_write_gives(tmp_path):
+    import os
+    import stat
+
+    from atgjax.utils.io import atomic_write_text
+
+    old = os.umask(0o022)
+    try:
+        plain = tmp_path / "plain.txt"
+        plain.write_text("x")
+        atomic = atomic_write_text(tmp_path / "atomic.txt", "x")
+        # 0666 & ~0022 = 0644 for both (mkstemp alone gives 0600, unreadable to the group)
+        assert stat.S_IMODE(atomic.stat().st_mode) == stat.S_IMODE(plain.stat().st_mode) == 0o644
+    finally:
+        os.umask(old)
+
+
 def test_overrides_nested_and_typed():
     cfg = {"a": {"b": 1, "c": [1]}, "d": "x"}
     out = apply_overrides(cfg, ["a.b=3", "a.c=[1, 2]", "d=y"])

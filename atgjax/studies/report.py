@@ -38,6 +38,30 @@ def curve_shape(summary: dict[int, dict[str, float]]) -> dict[str, Any]:
             "paper_like": bool(drop >= 2.0 and spread <= 0.5)}
 
 
+def goal_checks(main: dict, table2: dict) -> dict[str, dict[str, Any]]:
+    """The study's goals (Fig. 11's shape and Table II's ordering, as issue 14 states them) checked on a run.
+
+    Returns {name: {"met": bool, "value": str}} for the goals whose inputs exist in this run.
+    """
+    out: dict[str, dict[str, Any]] = {}
+    shape = curve_shape(main)
+    if shape["drop_ratio"] is not None:
+        out["mean error n=1 >= 2x mean over n>=2"] = {"met": shape["drop_ratio"] >= 2.0,
+                                                      "value": f"{shape['drop_ratio']:.2f}x"}
+        out["flat over n=2..5 (spread <= 30 %)"] = {"met": shape["spread_n2plus"] <= 0.3,
+                                                    "value": f"{100 * shape['spread_n2plus']:.0f} %"}
+    d, s1, s2 = (table2.get(k) for k in ("distilled", "single_1", "single_2"))
+    if d and s1 and s2:
+        out["distilled mating >= 0.727 and above both single-demo ATGs"] = {
+            "met": d["rate"] >= 0.727 and d["rate"] > max(s1["rate"], s2["rate"]),
+            "value": f"{d['rate']:.3f} vs {s1['rate']:.3f}, {s2['rate']:.3f}"}
+    rates = {int(n): v["success_rate"] for n, v in main.items() if int(n) >= 2}
+    if rates:
+        out["mating >= 80 % at every n >= 2"] = {"met": min(rates.values()) >= 0.8,
+                                                  "value": ", ".join(f"n={n}: {r:.2f}" for n, r in sorted(rates.items()))}
+    return out
+
+
 def _mm(x: float | None) -> str:
     return "-" if x is None else f"{x * 1000:.1f}"
 
@@ -76,16 +100,23 @@ def render_report(summary: dict[str, Any]) -> str:
     lines.append("")
     lines.append("## Fig. 11 analogue: socket position error per number of demonstrations")
     lines.append("")
-    lines.append("| curve | n demos | mean (mm) | median (mm) | std (mm) | success | tool features on socket head "
-                 "| a_VV executed |")
-    lines.append("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    lines.append("The error is the paper's Fig. 11 metric: the socket after the (closed-loop) a_VV, before seating. "
+                 "Mated = seated at the end (simulator truth), after the seating a_RP and its structural search; "
+                 "'search needed' = the socket rested on something after the drop; 'robot says seated' = the "
+                 "search's own check (wrist load), with the reports the simulator contradicts.")
+    lines.append("")
+    lines.append("| curve | n demos | mean (mm) | median (mm) | std (mm) | mated | search needed | robot says seated "
+                 "(false) | tool features on socket head | a_VV executed | mean a_VV executions |")
+    lines.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for label, key in (("ATG", "per_n_demos"), ("ATG + optax-refined offsets", "refined_per_n_demos")):
         for n, s in sorted((summary.get(key) or {}).items(), key=lambda kv: int(kv[0])):
             head = s.get("tool_features_on_head_fraction")
             head_s = "-" if head is None else f"{head:.2f}"
             lines.append(f"| {label} | {n} | {_mm(s['mean_error_m'])} | {_mm(s['median_error_m'])} | "
                          f"{_mm(s['std_error_m'])} | {s['successes']}/{s['n_trials']} ({s['success_rate']:.3f}) | "
-                         f"{head_s} | {_frac(s.get('a_vv_executed_fraction'))} |")
+                         f"{_frac(s.get('search_needed_fraction'))} | {s.get('reported_seated', '-')} "
+                         f"({s.get('false_seated_reports', '-')}) | "
+                         f"{head_s} | {_frac(s.get('a_vv_executed_fraction'))} | {_frac(s.get('mean_iterations'))} |")
     if n_pools > 1:
         lines.append("")
         lines.append("Per demonstration pool (mean error, mm):")
@@ -106,6 +137,11 @@ def render_report(summary: dict[str, Any]) -> str:
                  f"spread over n≥2 = "
                  f"{shape.get('spread_n2plus') if shape.get('spread_n2plus') is None else round(shape['spread_n2plus'], 2)}"
                  f" → {'same shape' if shape.get('paper_like') else 'not the paper shape'}.")
+    goals = summary.get("goals") or {}
+    if goals:
+        lines.append("")
+        lines.append("Goals (issue 14): " + "; ".join(f"{k}: {'met' if v['met'] else 'NOT met'} ({v['value']})"
+                                                     for k, v in goals.items()) + ".")
     lines.append("")
     t2 = summary.get("table2") or {}
     lines.append("## Table II analogue: distilled vs single-demonstration ATGs")

@@ -182,6 +182,13 @@ def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
     if not float(cfg["controller"]["consensus_m"]) > 0:
         raise ValueError(f"controller.consensus_m: expected > 0 metres, got {cfg['controller']['consensus_m']}")
     search_config(cfg)  # raises ValueError naming the bad search.* key
+    if cfg["vision"]["weights"]:  # a missing or unusable weights file is an input error, found before any work
+        from atgjax.vision import WeightsError, resolve_weights
+
+        try:
+            resolve_weights(cfg["vision"]["weights"], cfg["vision"]["arch"], include_fc=False)
+        except (WeightsError, FileNotFoundError) as exc:
+            raise ValueError(f"vision.weights: {exc}") from None
     if int(cfg["action"]["n_pairs"]) < 1:
         raise ValueError(f"action.n_pairs: expected >= 1, got {cfg['action']['n_pairs']}")
     ppc = cfg["run"]["pools_per_call"]

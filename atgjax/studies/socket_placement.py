@@ -286,7 +286,8 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
         "grid_is_paper": bool(g["max_trials"] is None and full_grid.shape == grid_mod.paper_grid().shape
                               and np.allclose(full_grid, grid_mod.paper_grid())),
         "metric": ("socket_error_m: |socket tip - (bolt top + demonstrated approach height on the bolt axis)| after "
-                   "the a_VV loop; success: seated after the a_RP drop (tip within seated_tol_m of its seated pose)"),
+                   "the closed-loop a_VV, before seating (Fig. 11); success (mated): seated at the end, after the "
+                   "a_RP drop and its structural search (tip within seated_tol_m of its seated pose, simulator truth)"),
         "success_threshold_m": float(cfg["metric"]["seated_tol_m"]),
         "success_threshold_source": "scene radial clearance 1.0 mm + 1.0 mm contact/weld compliance",
         "n_pools": n_pools,
@@ -294,7 +295,7 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
         "per_n_demos": main, "refined_per_n_demos": refined, "single_demo2": single_b, "table2": table2,
         "table2_aggregation": (f"successes and trials summed over the {n_pools} demonstration pools "
                                f"({len(trials)} trials per ATG and pool)" if n_pools > 1 else "one demonstration pool"),
-        "fig11_shape": shape, "atgs": atg_info,
+        "fig11_shape": shape, "goals": report.goal_checks(main, table2), "atgs": atg_info,
         "refine": {"note": _refine_note(main, refined, atg_info)
                    + (f" (errors over all {n_pools} pools; demo losses of pool 0)" if n_pools > 1 else "")
                    + REFINE_EXPLANATION,
