@@ -44,9 +44,12 @@ likelihood:
   beta: 0.1                  # GGD shape (paper)
   c_q: 0.1                   # pose descriptor scale, metres (paper)
   w_q: 1.0                   # weight of the pose term (kernel form only; the paper has none, i.e. 1)
-  forms: [normalized, kernel]  # normalized: atgjax.aspects.log_likelihood, eqs. 1-8 with the GGD partition
-                             # function; kernel: the GGD kernel without it (studies/pose_kernel.py)
-  main: kernel               # form of matches.png (the headline lists every form)
+  reading: scaled_difference # eq. 3's partition function: scaled_difference = the GGD is the density of
+                             # (r^x - r^z) / (r^x + r^z), Z(1, beta); as_written = Z(r^x + r^z, beta), i.e.
+                             # atgjax.aspects.log_likelihood (rewards weak responses; studies/pose_kernel.py)
+  forms: [normalized, kernel]  # normalized: eqs. 1-8 with the GGD partition function, eq. 3 in `reading`;
+                             # kernel: the GGD kernel without any partition function
+  main: normalized           # form of matches.png (the headline lists every form)
 protocol:
   memory: all                # all: MAP over every object's aspects (paper evaluates every test frame) | same_object
   match_chunk: 8             # observations scored per likelihood call

@@ -145,7 +145,9 @@ def test_quick_config_end_to_end(quick_runs):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert s["dataset"]["n_memory"] == 2 * 2 * 6 and s["dataset"]["n_test"] == 2 * 6
     methods = s["methods"]
-    for name in ("hier. CNN, normalized GGD (paper β, C_q)", "hier. CNN, normalized GGD (fitted β, C_q)",
+    assert s["likelihood"]["reading"] == "scaled_difference" and s["likelihood"]["main"] == "normalized"
+    for name in ("hier. CNN, normalized GGD (paper β, C_q; eq. 3 as the scaled difference's density)",
+                 "hier. CNN, normalized GGD (fitted β, C_q; eq. 3 as the scaled difference's density)",
                  "hier. CNN, GGD kernel (paper β, C_q)", "hier. CNN, GGD kernel (fitted β, C_q, w_q)",
                  "global conv5_max NN (cosine)",
                  "depth-only NN (L2)", "chance (random same-object aspect)"):

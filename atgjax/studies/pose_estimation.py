@@ -4,12 +4,14 @@
 
 30° and 60° labelled frames are the memorized aspects, 45° frames the observations; the estimate is the
 turntable angle of the MAP aspect under the GGD likelihood (appearance + pose descriptors, no location
-descriptor, N5 = 30, N4 = 5, no conv3), in two forms: `atgjax.aspects.log_likelihood` (eqs. 1-8 with the
-GGD partition function) and the GGD kernel without it (`pose_kernel`, which explains why). Baselines run
-on the same frames in the same run: a global CNN descriptor nearest neighbour (masked conv5 max/mean
-pooled, fc7 when available; cosine), a depth-only nearest neighbour, and chance. β, C_q (and the kernel's
-pose weight w_q) are also fitted with optax on held-out training views (`pose_fit`), and the test error is
-reported with the paper's constants and with the fitted ones.
+descriptor, N5 = 30, N4 = 5, no conv3), in two forms (`pose_kernel`, which explains both): "normalized", eqs.
+1-8 with the GGD partition function, in the reading `likelihood.reading` of eq. 3 -- "scaled_difference" (the
+default: the GGD is the density of the scaled difference (r^x - r^z) / (r^x + r^z), partition function Z(1, beta))
+or "as_written" (Z(r^x + r^z, beta), `atgjax.aspects.log_likelihood`) --, and "kernel", the GGD kernel without
+any partition function. Baselines run on the same frames in the same run: a global CNN descriptor nearest
+neighbour (masked conv5 max/mean pooled, fc7 when available; cosine), a depth-only nearest neighbour, and chance.
+β, C_q (and the kernel's pose weight w_q) are also fitted with optax on held-out training views (`pose_fit`), and
+the test error is reported with the paper's constants and with the fitted ones.
 
 Outputs in `out_dir`: results.csv, summary.json, methods.png, matches.png.
 """
@@ -64,10 +66,13 @@ def default_config() -> dict:
             "mask_dilate_px": 2,
             "batch": 1,  # frames per feature call; > 1 vmaps over frames (GPU)
         },
-        # the paper's constants (ICRA'17 §III-B); forms: "normalized" = atgjax.aspects.log_likelihood (eqs. 1-8
-        # literally, with the GGD partition function), "kernel" = the GGD kernel without it (pose_kernel.py);
-        # w_q weights the pose term of the kernel form; `main` is the form of the headline and matches.png.
-        "likelihood": {"beta": 0.1, "c_q": 0.1, "w_q": 1.0, "forms": ["normalized", "kernel"], "main": "kernel"},
+        # the paper's constants (ICRA'17 §III-B); forms: "normalized" = eqs. 1-8 with the GGD partition
+        # function, eq. 3 in `reading` ("scaled_difference": Z(1, beta) of the scaled difference; "as_written":
+        # Z(r^x + r^z, beta), atgjax.aspects.log_likelihood), "kernel" = the GGD kernel without any partition
+        # function (pose_kernel.py); w_q weights the pose term of the kernel form; `main` is the form of
+        # matches.png.
+        "likelihood": {"beta": 0.1, "c_q": 0.1, "w_q": 1.0, "reading": "scaled_difference",
+                       "forms": ["normalized", "kernel"], "main": "normalized"},
         "protocol": {"memory": "all", "match_chunk": 8},  # memory: "all" objects or "same_object"
         "baselines": {"global_cnn": True, "fc7": True, "depth": True, "depth_size_px": 24, "chance_draws": 200},
         "fit": {"enabled": True, "steps": 40, "learning_rate": 0.05, "batch": 8, "seed": 0},
@@ -86,6 +91,8 @@ def resolve_config(config: dict | None) -> dict:
     if cfg["protocol"]["memory"] not in ("all", "same_object"):
         raise ValueError(f"protocol.memory: expected 'all' or 'same_object', got {cfg['protocol']['memory']!r}")
     lk = cfg["likelihood"]
+    if lk["reading"] not in _READINGS:
+        raise ValueError(f"likelihood.reading: expected one of {list(_READINGS)}, got {lk['reading']!r}")
     forms = list(lk["forms"])
     bad = [f for f in forms if f not in _FORMS] + ([] if lk["main"] in forms else [lk["main"]])
     if bad or not forms:
@@ -145,12 +152,13 @@ def _load_dataset(cfg: dict, out_dir: Path):
 
 
 _FORMS = {"normalized": "normalized GGD", "kernel": "GGD kernel"}
+_READINGS = {"scaled_difference": "eq. 3 as the scaled difference's density", "as_written": "eq. 3 as written"}
 _FIT_RANGES = {"beta": (0.02, 2.0), "c_q": (1e-3, 1.0), "w_q": (1e-2, 1e2)}
 
 
-def _method_name(form: str, fitted: bool) -> str:
+def _method_name(form: str, fitted: bool, reading: str) -> str:
     if form == "normalized":
-        return f"hier. CNN, normalized GGD ({'fitted β, C_q' if fitted else 'paper β, C_q'})"
+        return f"hier. CNN, normalized GGD ({'fitted β, C_q' if fitted else 'paper β, C_q'}; {_READINGS[reading]})"
     return f"hier. CNN, GGD kernel ({'fitted β, C_q, w_q' if fitted else 'paper β, C_q'})"
 
 
@@ -194,11 +202,10 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
     Returns:
       The summary dict (also in summary.json), with a one-line "headline".
     """
-    from atgjax.aspects import AspectBank, LikelihoodParams, log_likelihood
     from atgjax.data import load_frame
     from atgjax.studies.pose_features import depth_descriptors, extract_aspects, global_descriptors, prepare_frame
     from atgjax.studies.pose_fit import fit_positive_params, heldout_training_split
-    from atgjax.studies.pose_kernel import kernel_scores_one, memory_descriptors
+    from atgjax.studies.pose_kernel import likelihood_form
     from atgjax.studies.pose_plots import PAPER_TABLE_I, plot_matches, plot_methods
     from atgjax.vision import resolve_weights
 
@@ -236,7 +243,6 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
     timings["features_first_frame_s"] = float(feat_s[0])
     timings["features_per_frame_s"] = float(np.median(feat_s[1:])) if len(feat_s) > 1 else float(feat_s[0])
 
-    bank = AspectBank.from_aspects(aspects[:n_train], capacity=n_train)
     obs = aspects[n_train:]
     tr_ang, te_ang = angles[:n_train], angles[n_train:]
     tr_obj, te_obj = objects[:n_train], objects[n_train:]
@@ -244,19 +250,17 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
     allowed = (te_obj[:, None] == tr_obj[None, :]) if same_obj else np.ones((len(test), n_train), bool)
     chunk = int(cfg["protocol"]["match_chunk"])
 
-    base_params = LikelihoodParams.default(beta=lk["beta"], c_q=lk["c_q"])
     paper = {"beta": float(lk["beta"]), "c_q": float(lk["c_q"])}
-    scorers = {  # form -> (score_fn(params, one observation, memory) -> (A,), paper params, memory)
-        "normalized": (lambda p, o, b: log_likelihood(o, b, base_params.replace(beta=p["beta"], c_q=p["c_q"])),
-                       dict(paper), bank),
-        "kernel": (lambda p, o, m: kernel_scores_one(o, m[0], m[1], p["beta"], p["c_q"], p["w_q"]),
-                   {**paper, "w_q": float(lk["w_q"])}, memory_descriptors(aspects[:n_train])),
-    }
+    reading = lk["reading"]
+    method_name = functools.partial(_method_name, reading=reading)
+    # form -> (score_fn(params, one observation, memory) -> (A,), paper params, memory)
+    scorers = {form: likelihood_form(form, reading, aspects[:n_train], beta=lk["beta"], c_q=lk["c_q"], w_q=lk["w_q"])
+               for form in forms}
     scores, fitted_all = {}, {}
     for form in forms:
         score_fn, init, memory = scorers[form]
         t0 = time.perf_counter()
-        scores[_method_name(form, False)] = _score_all(score_fn, init, obs, memory, chunk)
+        scores[method_name(form, False)] = _score_all(score_fn, init, obs, memory, chunk)
         timings[f"matching_total_{form}_s"] = time.perf_counter() - t0
         timings[f"matching_per_frame_{form}_s"] = _time_matching(score_fn, init, obs[0], memory)
     timings["matching_per_frame_s"] = timings[f"matching_per_frame_{lk['main']}_s"]
@@ -277,7 +281,7 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
             fitted_all[form] = {**values, "loss_first": history["loss"][0] if history["loss"] else None,
                                 "loss_last_5_mean": float(np.mean(history["loss"][-5:])) if history["loss"] else None,
                                 "steps": int(fit["steps"]), "n_queries": int(len(qidx)), "history": history}
-            scores[_method_name(form, True)] = _score_all(score_fn, values, obs, memory, chunk)
+            scores[method_name(form, True)] = _score_all(score_fn, values, obs, memory, chunk)
 
     t0 = time.perf_counter()
     bl = cfg["baselines"]
@@ -312,7 +316,7 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
     writer.writerows(rows)
     atomic_write_text(out_dir / "results.csv", buf.getvalue())
 
-    main = _method_name(lk["main"], False)
+    main = method_name(lk["main"], False)
     examples = []
     n_ex = int(cfg["output"]["n_match_examples"])
     for t in np.linspace(0, len(test) - 1, num=min(n_ex, len(test))).astype(int):
@@ -329,10 +333,11 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
 
     parts = []
     for form in forms:
-        m = methods[_method_name(form, False)]
-        txt = f"{_FORMS[form]} {m['median_deg']:.1f}° / {m['mean_deg']:.1f}°"
+        m = methods[method_name(form, False)]
+        label = f"{_FORMS[form]} ({_READINGS[reading]})" if form == "normalized" else _FORMS[form]
+        txt = f"{label} {m['median_deg']:.1f}° / {m['mean_deg']:.1f}°"
         if form in fitted_all:
-            mf = methods[_method_name(form, True)]
+            mf = methods[method_name(form, True)]
             txt += f" (fitted: {mf['median_deg']:.1f}° / {mf['mean_deg']:.1f}°)"
         parts.append(txt)
     headline = (f"pose estimation ({dataset_label}, {len(test)} test frames), median / mean error: "
@@ -351,7 +356,8 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
         "paper_table_i": {k: {"median_deg": v[0], "mean_deg": v[1]} for k, v in PAPER_TABLE_I.items()},
         "paper_note": "Table I numbers were measured by the paper's authors on the REAL Washington RGB-D dataset "
                       "with trained CaffeNet weights; they are listed for reference, not as a like-for-like comparison.",
-        "likelihood": {"paper": {**paper, "w_q": float(lk["w_q"])}, "main": lk["main"], "fitted": fitted_all,
+        "likelihood": {"paper": {**paper, "w_q": float(lk["w_q"])}, "reading": reading, "main": lk["main"],
+                       "fitted": fitted_all,
                        "fit_note": "fitted on training views only (30° queries vs 60° memory and back); "
                                    "no test frame used"},
         "timings": timings,
