@@ -93,6 +93,15 @@ def test_closed_loop_converges_where_one_iteration_does_not():
     assert float(err8) == pytest.approx(0.4 ** 5 * start, rel=1e-4)
 
 
+def test_closed_loop_stops_when_the_command_grows():
+    # An actuator that overshoots 2.5x: the error goes e -> -1.5 e, so the second command is 1.5x the first; the
+    # loop executes once and stops (a diverging servo), leaving 1.5 x 54.8 = 82.2 mm instead of running away.
+    start = float(np.linalg.norm([0.05, -0.02, 0.01]))
+    _, iters, _, err = _toy_loop(6, efficiency=2.5)(jnp.zeros(3))
+    assert int(iters) == 1
+    assert float(err) == pytest.approx(1.5 * start, rel=1e-5)
+
+
 @pytest.fixture(scope="module")
 def searched():
     """Three socket-scene worlds after the a_VV put the socket 10 mm above the bolt, off its axis by 3 mm (inside

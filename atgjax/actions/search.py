@@ -16,9 +16,10 @@ would:
             the bolt: the hand falls `drop_m` below its highest point → DESCEND (hold that x, y; the demonstrated
             seating depth); spiral exhausted → GAVE_UP (back to the centre at the contact height: a clean stop)
     DESCEND (`descend_ticks`): press down to the demonstrated seating depth, then CHECK
-    CHECK   (`check_ticks` each way): a probe of `wiggle_m` along +x with the press released: seated means the bolt
-            holds the socket back (wrist load along the probe > wiggle_n); a socket beside the bolt on the plate,
-            or resting on / jammed against the bolt's top, is not held back that way; then back → DONE if seated,
+    CHECK   (`check_ticks` each way): a probe of `wiggle_m` along +x with the press released: seated means the
+            vertical load at the seating depth was light (< block_n: nothing but the plate under the socket) and
+            the bolt holds the socket back sideways (wrist load along the probe > wiggle_n); a socket beside the
+            bolt on the plate, or resting on / jammed against the bolt's top, fails one or the other; → DONE if seated,
             else the search resumes at the next spiral point (GAVE_UP when none is left)
 
 `found` is what the robot believes; the study compares it with the simulator's truth (`atgjax.sim.truth`).
@@ -126,6 +127,8 @@ class SearchState:
       points: () int32 spiral points visited (the spiral index).
       rest_torque: (3,) wrist torque with the tool hanging free, body frame, N m.
       check_force, check_torque: (3,) the last check's wrist force / torque minus their rest values.
+      descend_load: () the vertical load at the end of the last descent to the seating depth (at the start when no
+        search was needed), newtons: a seated socket stands on the plate with the light demonstrated press.
     """
 
     mode: jnp.ndarray
@@ -141,12 +144,14 @@ class SearchState:
     rest_torque: jnp.ndarray = None
     check_force: jnp.ndarray = None
     check_torque: jnp.ndarray = None
+    descend_load: jnp.ndarray = None
 
     @classmethod
     def idle(cls) -> SearchState:
         z3 = jnp.zeros((3,), jnp.float32)
         f, i = jnp.asarray(False), jnp.asarray(0, jnp.int32)
-        return cls(jnp.asarray(IDLE, jnp.int32), i, z3, jnp.asarray(0.0, jnp.float32), z3, z3, f, f, f, i, z3, z3, z3)
+        return cls(jnp.asarray(IDLE, jnp.int32), i, z3, jnp.asarray(0.0, jnp.float32), z3, z3, f, f, f, i, z3, z3, z3,
+                   jnp.asarray(0.0, jnp.float32))
 
 
 @struct.dataclass
@@ -223,7 +228,8 @@ class SpiralSearch:
                            rest_force=jnp.asarray(rest_force, jnp.float32), found=f, checked=f,
                            blocked0=blocked & on, points=jnp.asarray(0, jnp.int32),
                            rest_torque=jnp.asarray(rest_torque, jnp.float32), check_force=jnp.zeros((3,), jnp.float32),
-                           check_torque=jnp.zeros((3,), jnp.float32))
+                           check_torque=jnp.zeros((3,), jnp.float32),
+                           descend_load=jnp.where(blocked, jnp.inf, load).astype(jnp.float32))
 
     def __call__(self, mjx_model, data, s: SearchState):
         q, target = self.hand(data)
@@ -253,7 +259,7 @@ class SpiralSearch:
         # point (or gives up when it has none left)
         wiggle = s.hold.at[0].add(self.wiggle_m).at[2].add(self.wiggle_m)
         half = s.k + 1 == self.check_ticks
-        seated_now = (force[0] - s.rest_force[0]) > self.wiggle_n
+        seated_now = ((force[0] - s.rest_force[0]) > self.wiggle_n) & (s.descend_load < self.block_n)
         found = jnp.where(is_c & half, seated_now, s.found)
         check_done = s.k + 1 >= 2 * self.check_ticks
         after_check = jnp.where(found, DONE, jnp.where(exhausted, GAVE_UP, SEARCH))
@@ -268,6 +274,7 @@ class SpiralSearch:
         ctrl = data.ctrl.at[jnp.asarray(self.slide_act)].set(jnp.where(active, new_target, target))
         resumed = is_c & check_done & (after_check == SEARCH)
         state = s.replace(
+            descend_load=jnp.where(is_d & desc_done, load, jnp.where(is_s & dropped, jnp.inf, s.descend_load)),
             mode=new_mode, k=new_k, z_top=jnp.where(resumed, q[2], z_top),
             hold=jnp.where(is_s & dropped, seat_here, s.hold), found=found, checked=s.checked | (is_c & half),
             points=s.points + (is_s & ~dropped & ~exhausted).astype(jnp.int32),

@@ -296,6 +296,7 @@ class SocketSim:
         b = worlds.n_worlds
         obs = obs0 if obs0 is not None else self.observe(worlds, 0)[0]
         done = np.zeros(b, bool)
+        last = np.full(b, np.inf)
         iterations = np.zeros(b, np.int32)
         edge_ok0 = None
         for it in range(lc.max_iterations):
@@ -305,10 +306,12 @@ class SocketSim:
             delta, ok = np.asarray(delta), np.asarray(ok)
             if edge_ok0 is None:
                 edge_ok0 = ok.copy()
-            done |= ~ok | (np.linalg.norm(delta, axis=1) < lc.converged_m)
+            size = np.linalg.norm(delta, axis=1)
+            done |= ~ok | (size < lc.converged_m) | (size > last)  # as `closed_loop`
             if done.all():
                 break
             active = ~done
+            last = np.where(active, size, last)
             iterations += active.astype(np.int32)
             step = np.where(active[:, None], lc.gain * delta, 0.0)
             worlds = self.move(worlds, step, lc.move_steps)
@@ -433,8 +436,9 @@ def closed_loop(world, obs0, observe_fn, command_fn, move_fn, measure_fn, seat_o
           k > I:  move by 0 (settle)
 
     000 §III-A5: the a_VV "is executed multiple times with updated visual feature locations on the grasped
-    object until convergence": a world stops once its commanded translation is shorter than `converged_m` (or
-    its edge cannot run), at most I executions. The phase index is unbatched, so the observation's `lax.cond`
+    object until convergence": a world stops once its commanded translation is shorter than `converged_m`, or
+    longer than its last executed one (diverging: the features no longer agree), or its edge cannot run; at most
+    I executions. The phase index is unbatched, so the observation's `lax.cond`
     stays a real branch under vmap.
 
     Args:
@@ -451,23 +455,29 @@ def closed_loop(world, obs0, observe_fn, command_fn, move_fn, measure_fn, seat_o
     measured0 = jax.tree_util.tree_map(lambda sd: jnp.zeros(sd.shape, sd.dtype), measured0)
 
     def body(carry, k):
-        w, obs, done, iters, ok0, measured = carry
+        w, obs, done, iters, ok0, measured, last = carry
         obs = jax.lax.cond((k > 0) & (k < n_it), lambda: observe_fn(w, k), lambda: obs)
         delta, ok = command_fn(obs)
         vv = k < n_it
         ok0 = jnp.where(k == 0, ok, ok0)
-        # converged (the command is under the tolerance) or not executable: this world stops before moving
-        done = jnp.where(vv, done | ~ok | (jnp.linalg.norm(delta) < converged_m), done)
+        # Stop before moving when converged (the command is under the tolerance), when the edge cannot run, or
+        # when the command grew since the last execution: the feature error of a servo that works shrinks, so a
+        # growing one means the re-observed features no longer agree with the last ones (e.g. the tool cluster
+        # merged with the target's as it came close) and a further move would follow them away.
+        size = jnp.linalg.norm(delta)
+        done = jnp.where(vv, done | ~ok | (size < converged_m) | (size > last), done)
         active = vv & ~done
+        last = jnp.where(active, size, last)
         now = measure_fn(w)
         measured = jax.tree_util.tree_map(lambda a, b: jnp.where(k == n_it, a, b), now, measured)
         move = jnp.where(active, gain * delta, 0.0)
         move = jnp.where(k == n_it, seat_offset, move)
         w = move_fn(w, move)
-        return (w, obs, done, iters + active.astype(jnp.int32), ok0, measured), None
+        return (w, obs, done, iters + active.astype(jnp.int32), ok0, measured, last), None
 
-    init = (world, obs0, jnp.asarray(False), jnp.asarray(0, jnp.int32), jnp.asarray(False), measured0)
-    (w, _, _, iters, ok0, measured), _ = jax.lax.scan(body, init, jnp.arange(n_it + n_seat))
+    init = (world, obs0, jnp.asarray(False), jnp.asarray(0, jnp.int32), jnp.asarray(False), measured0,
+            jnp.asarray(jnp.inf, jnp.float32))
+    (w, _, _, iters, ok0, measured, _), _ = jax.lax.scan(body, init, jnp.arange(n_it + n_seat))
     return w, iters, ok0, measured
 
 
