@@ -5,6 +5,7 @@
     atgjax run CONFIG.yaml [--set key=value ...] [--out DIR]
     atgjax bench NAME [--quick] [--json OUT]
     atgjax demo [--out DIR]
+    atgjax train CONFIG.yaml [--set key=value ...] [--out DIR]
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ VALIDATORS = {
 }
 
 # Benchmark name -> file under benchmarks/ with `main(quick: bool, json_out: str | None) -> dict`.
-BENCHMARKS = ("alexnet", "features", "likelihood", "plan", "sim", "render", "sweep", "pose")
+BENCHMARKS = ("alexnet", "features", "likelihood", "plan", "sim", "render", "sweep", "pose", "repeatability")
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -95,6 +96,27 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_train(args) -> int:
+    from atgjax.utils.config import deep_merge, load_config, parse_overrides
+
+    try:
+        config = deep_merge(load_config(args.config), parse_overrides(args.set), strict=False)
+        from atgjax.train import resolve_config
+
+        resolve_config(config)
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        print(f"atgjax train: {_config_error(exc)}", file=sys.stderr)
+        return 2
+    from atgjax.train import train
+
+    out_dir = Path(args.out) if args.out else Path("results") / str(config.get("experiment", "train"))
+    summary = train(config, out_dir)
+    state = "finished" if summary["done"] else f"stopped at step {summary['step']} (run again to continue)"
+    print(f"atgjax train: {state}; checkpoint, log and plot in {out_dir.resolve()}"
+          + (f"; weights {summary['weights']}" if summary["weights"] else ""))
+    return 0
+
+
 def _cmd_demo(args) -> int:
     summary = _resolve(EXPERIMENTS["demo"])({"experiment": "demo"}, Path(args.out))
     print(f"atgjax demo: wrote {summary.get('picture')}")
@@ -122,6 +144,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="small sizes (a few minutes at most on a 2-core CPU, compiles included)")
     p.add_argument("--json", metavar="OUT", help="write the result JSON here")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("train", help="train view-consistent AlexNet weights in simulation (resumable)")
+    p.add_argument("config", help="path to a training YAML config (configs/train_view_consistent.yaml)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key (dotted), repeatable")
+    p.add_argument("--out", metavar="DIR", help="output folder (default: results/<experiment>); rerun to resume")
+    p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("demo", help="weights -> activations -> a saved picture")
     p.add_argument("--out", default="results/demo", metavar="DIR")

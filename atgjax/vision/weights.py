@@ -1,8 +1,11 @@
 """AlexNet weights: real loaders (torchvision, CaffeNet), atgjax's own checked format, and resolution order.
 
-Resolution order (`resolve_weights`): an explicit path (argument or config key `weights`) → the
-`ATGJAX_WEIGHTS` environment variable → the embedded default, a deterministic seeded He initialization that is
-**untrained** (labelled so in the identity dict and in the log). Nothing here ever touches the network, and no
+Resolution order (`resolve_weights`): an explicit path or weights NAME (argument or config key `weights`) → the
+`ATGJAX_WEIGHTS` environment variable (a path or a name) → the default name `DEFAULT_WEIGHTS`. Names
+(`WEIGHTS_NAMES`): "untrained" = the deterministic seeded He initialization (**untrained**, labelled so in the
+identity dict and in the log; today's default); "view-consistent" = the bundled file
+`assets/view_consistent_caffenet.npz`, CaffeNet conv1–conv5 trained in simulation by `atgjax train` (its
+provenance is in its metadata; docs/training.md). Nothing here ever touches the network, and no
 loader unpickles arbitrary objects (`.npz` with `allow_pickle=False`, `.pth` with `torch.load(weights_only=True)`).
 
 File formats:
@@ -43,6 +46,10 @@ FORMAT_NAME = "atgjax-alexnet"
 FORMAT_VERSION = 1
 ENV_VAR = "ATGJAX_WEIGHTS"
 DEFAULT_SEED = 0
+ASSETS_DIR = Path(__file__).resolve().parent / "assets"
+# name -> bundled file (None: the seeded init). Every name is CaffeNet layout except "untrained" (any arch).
+WEIGHTS_NAMES = {"untrained": None, "view-consistent": ASSETS_DIR / "view_consistent_caffenet.npz"}
+DEFAULT_WEIGHTS = "untrained"  # the name used when no path, name or $ATGJAX_WEIGHTS is given
 
 # torchvision module index -> our layer name
 TORCHVISION_KEYS = {
@@ -250,7 +257,8 @@ def load_caffenet(path) -> dict:
     return _as_jax(_from_foreign(path, tensors, names, "caffenet"))
 
 
-def save_params(path, params: Mapping, arch: str, *, trained: bool, note: str = "") -> Path:
+def save_params(path, params: Mapping, arch: str, *, trained: bool, note: str = "",
+                provenance: Mapping | None = None) -> Path:
     """Save parameters in atgjax's own format (`.npz` or `.safetensors`), atomically, with a checked SHA-256.
 
     Args:
@@ -259,6 +267,8 @@ def save_params(path, params: Mapping, arch: str, *, trained: bool, note: str = 
       arch: "caffenet" or "torchvision".
       trained: whether these weights were trained (recorded and reported on load).
       note: free text (e.g. where the weights came from).
+      provenance: optional JSON-able dict (how they were made: method, data seeds, steps, commit, device,
+        date); stored as metadata key "provenance" and returned by `load_params`.
 
     Returns:
       The path written.
@@ -269,6 +279,8 @@ def save_params(path, params: Mapping, arch: str, *, trained: bool, note: str = 
     meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "arch": arch, "trained": bool(trained),
             "sha256": params_sha256({layer: {k: np.asarray(v, np.float32) for k, v in d.items()}
                                      for layer, d in params.items()}), "note": note}
+    if provenance is not None:
+        meta["provenance"] = json.loads(json.dumps(dict(provenance)))  # must be JSON-able; a plain copy
     suffix = path.suffix.lower()
     if suffix == ".npz":
         arrays[_META_KEY] = np.frombuffer(json.dumps(meta).encode("utf-8"), np.uint8)
@@ -276,8 +288,12 @@ def save_params(path, params: Mapping, arch: str, *, trained: bool, note: str = 
     if suffix == ".safetensors":
         from safetensors.numpy import save
 
-        return atomic_write_bytes(path, save(arrays, metadata={k: str(v) if not isinstance(v, bool) else
-                                                                  ("true" if v else "false") for k, v in meta.items()}))
+        def text(v):
+            if isinstance(v, bool):
+                return "true" if v else "false"
+            return json.dumps(v) if isinstance(v, Mapping) else str(v)
+
+        return atomic_write_bytes(path, save(arrays, metadata={k: text(v) for k, v in meta.items()}))
     raise ValueError(f"path: expected a .npz or .safetensors file name, got {str(path)!r}")
 
 
@@ -285,7 +301,8 @@ def load_params(path) -> tuple[dict, dict]:
     """Load atgjax-format weights, checking format, version, keys, shapes and the SHA-256 of the tensors.
 
     Returns:
-      (params, meta) with meta {"format", "version", "arch", "trained", "sha256", "note"}.
+      (params, meta) with meta {"format", "version", "arch", "trained", "sha256", "note"} and "provenance"
+      (a dict) where the file has one.
 
     Raises:
       FileNotFoundError, WeightsError (ValueError).
@@ -295,6 +312,11 @@ def load_params(path) -> tuple[dict, dict]:
         raise WeightsError(f"{path}: not an atgjax-format weights file (no {FORMAT_NAME!r} metadata)")
     if isinstance(meta.get("trained"), str):
         meta["trained"] = meta["trained"] == "true"
+    if isinstance(meta.get("provenance"), str):  # safetensors metadata holds strings only
+        try:
+            meta["provenance"] = json.loads(meta["provenance"])
+        except ValueError as e:
+            raise WeightsError(f"{path}: unreadable provenance metadata: {e}") from None
     try:
         version = int(meta.get("version", -1))
     except (TypeError, ValueError):
@@ -353,40 +375,74 @@ def _load_any(path: Path, arch: str) -> tuple[dict, dict]:
         params, trained, kind = load_caffenet(path), True, "caffenet-npz"
     identity = {"arch": arch, "source": str(path), "sha256": params_sha256(params), "trained": trained,
                 "format": kind, "file_sha256": sha256_file(path)}
+    if meta is not None and "provenance" in meta:
+        identity["provenance"] = meta["provenance"]
     return params, identity
 
 
+def _untrained(arch: str, include_fc: bool, origin: str) -> tuple[dict, dict]:
+    params, digest = _default_params(arch, include_fc)
+    identity = {"arch": arch, "source": f"embedded default: seeded He init, seed {DEFAULT_SEED} (UNTRAINED)",
+                "sha256": digest, "trained": False, "format": "seeded-init", "origin": origin, "name": "untrained"}
+    log.warning("atgjax weights: using the embedded %s default, seeded and UNTRAINED (%s)", arch, origin)
+    return params, identity
+
+
+def weights_file(name: str) -> Path | None:
+    """The bundled file of weights `name` (None for "untrained", the seeded init).
+
+    Raises:
+      ValueError: `name` is not one of `WEIGHTS_NAMES`.
+    """
+    if name not in WEIGHTS_NAMES:
+        raise ValueError(f"weights: expected a file path or one of the names {sorted(WEIGHTS_NAMES)}, got {name!r}")
+    return WEIGHTS_NAMES[name]
+
+
 def resolve_weights(path=None, arch: str = "caffenet", *, include_fc: bool = True) -> tuple[dict, dict]:
-    """Find the weights to use: `path` → `$ATGJAX_WEIGHTS` → the embedded seeded default (untrained).
+    """Find the weights to use: `path` (a file or a name) → `$ATGJAX_WEIGHTS` → the name `DEFAULT_WEIGHTS`.
 
     Args:
-      path: explicit weights file (a config's `weights` key), or None.
+      path: explicit weights file or weights name (`WEIGHTS_NAMES`: "untrained", "view-consistent"; a config's
+        `weights` key), or None.
       arch: "caffenet" or "torchvision"; a file holding the other architecture is an error.
       include_fc: keep fc6..fc8 (when the source has them); False drops them (conv features only, less memory).
 
     Returns:
-      (params, identity) with identity {"arch", "source", "sha256" (of the tensors), "trained": bool, ...};
-      external torchvision/CaffeNet files are reported as trained, atgjax files as recorded in their metadata.
+      (params, identity) with identity {"arch", "source", "sha256" (of the tensors), "trained": bool, ...} (plus
+      "name" for named weights and "provenance" for atgjax files that carry one); external torchvision/CaffeNet
+      files are reported as trained, atgjax files as recorded in their metadata.
 
     Raises:
-      FileNotFoundError: the path (or `$ATGJAX_WEIGHTS`) names no file.
+      FileNotFoundError: the path (or `$ATGJAX_WEIGHTS`) names neither a file nor a weights name, or a named
+        weights file is missing from the package.
       WeightsError (ValueError): the file is unusable (see the loaders).
     """
     arch_spec(arch)
     chosen, origin = (path, "argument") if path else (os.environ.get(ENV_VAR) or None, ENV_VAR)
-    if chosen:
-        if not Path(chosen).is_file():
-            raise FileNotFoundError(f"weights ({origin}): no such file {str(chosen)!r}")
-        params, identity = _load_any(Path(chosen), arch)
-        identity["origin"] = origin
+    if not chosen:
+        chosen, origin = DEFAULT_WEIGHTS, "default"
+    name = chosen if isinstance(chosen, str) and chosen in WEIGHTS_NAMES else None
+    if name == "untrained":
+        return _untrained(arch, include_fc, origin)
+    if name is not None:
+        bundled = weights_file(name)
+        if not bundled.is_file():
+            raise FileNotFoundError(f"weights ({origin}): the bundled file of {name!r} is missing: {str(bundled)!r}")
+        params, identity = _load_any(bundled, arch)
+        identity.update(origin=origin, name=name)
         if not include_fc:
             params = {k: v for k, v in params.items() if k in CONV_LAYERS}
-        log.info("atgjax weights: %s %s from %s (sha256 %s)", arch, "trained" if identity["trained"] else
-                 "UNTRAINED", chosen, identity["sha256"][:12])
+        log.info("atgjax weights: %r (%s, %s, sha256 %s)", name, arch, "trained" if identity["trained"] else
+                 "UNTRAINED", identity["sha256"][:12])
         return params, identity
-    params, digest = _default_params(arch, include_fc)
-    identity = {"arch": arch, "source": f"embedded default: seeded He init, seed {DEFAULT_SEED} (UNTRAINED)",
-                "sha256": digest, "trained": False, "format": "seeded-init", "origin": "default"}
-    log.warning("atgjax weights: no path and no $%s: using the embedded %s default, seeded and UNTRAINED", ENV_VAR,
-                arch)
+    if not Path(chosen).is_file():
+        raise FileNotFoundError(f"weights ({origin}): no such file {str(chosen)!r} (nor one of the weights names "
+                                f"{sorted(WEIGHTS_NAMES)})")
+    params, identity = _load_any(Path(chosen), arch)
+    identity["origin"] = origin
+    if not include_fc:
+        params = {k: v for k, v in params.items() if k in CONV_LAYERS}
+    log.info("atgjax weights: %s %s from %s (sha256 %s)", arch, "trained" if identity["trained"] else
+             "UNTRAINED", chosen, identity["sha256"][:12])
     return params, identity
