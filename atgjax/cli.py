@@ -55,6 +55,21 @@ def _config_error(exc: BaseException) -> str:
     return str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
 
 
+def _check_writable(out_dir: Path) -> None:
+    """Raise OSError naming `--out` unless the run can write there (checked before any work; creates nothing)."""
+    import os
+
+    probe = out_dir
+    while not probe.exists():  # the nearest existing folder must let us create the rest
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise OSError(f"--out {str(out_dir)!r}: {str(probe)!r} exists and is not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise OSError(f"--out {str(out_dir)!r}: {str(probe)!r} is not writable")
+
+
 def _cmd_run(args) -> int:
     from atgjax.utils.config import load_config, parse_overrides, deep_merge
 
@@ -71,10 +86,11 @@ def _cmd_run(args) -> int:
         config = deep_merge(config, parse_overrides(args.set), strict=False)
         if experiment in VALIDATORS:
             _resolve(VALIDATORS[experiment])(config)
+        out_dir = Path(args.out) if args.out else Path("results") / experiment
+        _check_writable(out_dir)
     except (OSError, KeyError, ValueError, TypeError) as exc:
         print(f"atgjax run: {_config_error(exc)}", file=sys.stderr)
         return 2
-    out_dir = Path(args.out) if args.out else Path("results") / experiment
     summary = _resolve(EXPERIMENTS[experiment])(config, out_dir)
     print(f"atgjax run: {experiment} finished; results in {out_dir.resolve()}")
     if isinstance(summary, dict) and summary.get("headline"):

@@ -90,3 +90,20 @@ def test_shipped_socket_configs_resolve(name):
 @pytest.mark.parametrize("name", ["pose_estimation.yaml", "pose_estimation_quick.yaml"])
 def test_shipped_pose_configs_resolve(name):
     assert pose_estimation.resolve_config(_load(name))["experiment"] == "pose_estimation"
+
+
+def test_unwritable_or_non_folder_out_is_one_line_exit_2(tmp_path, capsys, monkeypatch):
+    import os
+
+    monkeypatch.chdir(REPO)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    assert cli.main(["run", "configs/socket_placement_quick.yaml", "--out", str(a_file / "sub")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("atgjax run: --out") and "is not a folder" in err and len(err.strip().splitlines()) == 1
+    if os.geteuid() != 0:  # root writes anywhere: the permission case can only be checked as a normal user
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        assert cli.main(["run", "configs/socket_placement_quick.yaml", "--out", str(locked / "out")]) == 2
+        assert "is not writable" in capsys.readouterr().err
+        assert not (locked / "out").exists()
