@@ -28,6 +28,7 @@ from atgjax.geometry.masks import dilate
 from atgjax.geometry.se3 import axis_angle_to_quat, quat_to_mat
 from atgjax.sim import procedural
 from atgjax.sim.render import camera_intrinsics, render, shading_from_model
+from atgjax.utils.config import check_known_fields
 from atgjax.vision.alexnet import CONV_LAYERS, arch_spec, conv_layer
 from atgjax.vision.hierarchical import receptive_field_grid
 
@@ -58,10 +59,7 @@ class PairConfig:
     @classmethod
     def from_dict(cls, cfg: dict) -> "PairConfig":
         """From a config section; unknown keys raise ValueError naming them."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(cfg) - names)
-        if unknown:
-            raise ValueError(f"data: unknown keys {unknown}; expected some of {sorted(names)}")
+        check_known_fields(cls, cfg, "data")
         kw = dict(cfg)
         for key in ("part_types", "distance_jitter_m"):
             if key in kw:

@@ -30,6 +30,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from atgjax.utils.config import check_known_fields
 from atgjax.vision.hierarchical import masked_activations, receptive_field_grid
 from atgjax.vision.preprocess import preprocess
 
@@ -51,10 +52,7 @@ class LossConfig:
 
     @classmethod
     def from_dict(cls, cfg: dict) -> "LossConfig":
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(cfg) - names)
-        if unknown:
-            raise ValueError(f"loss: unknown keys {unknown}; expected some of {sorted(names)}")
+        check_known_fields(cls, cfg, "loss")
         kw = {k: tuple(float(x) for x in v) if isinstance(v, (list, tuple)) else v for k, v in cfg.items()}
         out = cls(**kw)
         if len(out.nce_weights) != 3 or len(out.var_gamma) != 3:

@@ -76,3 +76,13 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
 def apply_overrides(config: dict[str, Any], items: list[str] | None) -> dict[str, Any]:
     """Apply dotted `key=value` overrides to `config` (unknown keys raise `KeyError`)."""
     return deep_merge(config, parse_overrides(items), strict=True)
+
+
+def check_known_fields(cls, cfg: dict, section: str) -> None:
+    """Raise ValueError naming the keys of `cfg` that are not fields of the dataclass `cls` (a config section)."""
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(cfg) - names)
+    if unknown:
+        raise ValueError(f"{section}: unknown keys {unknown}; expected some of {sorted(names)}")
