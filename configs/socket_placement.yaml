@@ -52,7 +52,7 @@ controller: {max_iterations: 4, converged_m: 0.001, gain: 1.0, move_steps: 50, s
   combine: consensus, consensus_m: 0.005}
 # structural search of the mating a_RP: spiral + force-controlled descent + a sideways seating check (newtons, metres)
 search: {enabled: true, radius_m: 0.006, pitch_m: 0.0015, step_m: 0.001, press_n: 4.0, block_n: 3.0, drop_m: 0.005,
-  wiggle_m: 0.003, wiggle_n: 2.0, control_every: 5}
+  wiggle_m: 0.003, wiggle_n: 4.5, control_every: 5}
 metric: {seated_tol_m: 0.002}
 refine:
   enabled: true

@@ -105,7 +105,8 @@ def test_closed_loop_stops_when_the_command_grows():
 @pytest.fixture(scope="module")
 def searched():
     """Three socket-scene worlds after the a_VV put the socket 10 mm above the bolt, off its axis by 3 mm (inside
-    the 6 mm spiral), 12 mm (the socket rests on the bolt, out of the spiral's reach) and 30 mm (beside the bolt),
+    the 6 mm spiral), 12 mm (the socket rests on the bolt, out of the spiral's reach), 30 mm (beside the bolt) and
+    two tilted cases,
     the demonstrated seating drop, then the structural search as the study runs it."""
     from mujoco import mjx
 
@@ -119,9 +120,13 @@ def searched():
     model = build_model("socket_placement")
     mm = mjx.put_model(model)
     acts = [name_id(model, "actuator", n) for n in ("rh_x", "rh_y", "rh_z")]
-    offsets = np.array([[0.003, 0.0], [0.012, 0.0], [0.03, 0.0]])
+    # worlds 3 and 4: the ratchet rotated 0.2 rad and shifted 2 cm in the hand, the socket 10 / 14 mm off the bolt
+    # axis: it comes to rest tilted on the bolt's top, which a lateral probe alone (at 2 N) took for seated
+    offsets = np.array([[0.003, 0.0], [0.012, 0.0], [0.03, 0.0], [0.0, 0.01], [0.0, -0.014]])
     b = len(offsets)
-    worlds = make_worlds(model, Perturbation.create(np.zeros((b, 2)), np.zeros(b), np.zeros((b, 2))), mjx_model=mm)
+    r_theta = np.array([0.0, 0.0, 0.0, 0.2, 0.2])
+    r_xy = np.array([[0.0, 0.0]] * 3 + [[0.02, 0.0]] * 2)
+    worlds = make_worlds(model, Perturbation.create(r_xy, r_theta, np.zeros((b, 2))), mjx_model=mm)
 
     def move(w, delta):
         ctrl = w.data.ctrl.at[:, acts].add(jnp.asarray(delta, jnp.float32))
@@ -145,13 +150,20 @@ def searched():
 
 def test_search_seats_inside_its_radius_gives_up_beyond_and_never_reports_falsely(searched):
     seated, state = searched
-    assert seated.tolist() == [True, False, False]
-    assert state.found.tolist() == [True, False, False]
+    assert seated.tolist()[:3] == [True, False, False]
+    assert state.found.tolist()[:3] == [True, False, False]
     assert bool(state.blocked0[0]) and bool(state.blocked0[1])  # the drop left the socket resting on the bolt
     # beyond the spiral: false drops are caught by the check, the search resumes and finally stops (GAVE_UP),
     # or its tick budget ends mid-cycle; either way it never finishes as DONE (seated)
     assert int(state.mode[1]) != DONE and int(state.points[1]) > 0
-    assert not np.any(state.found & ~seated)  # never "seated" unless the simulator agrees
+    assert not np.any((state.found & ~seated)[:3])  # never "seated" unless the simulator agrees
+
+
+@pytest.mark.xfail(strict=True, reason="known limit: a socket resting tilted on the bolt's top can load the compliant "
+                   "grasp sideways like a seated one (the study counts these as false 'seated' reports)")
+def test_search_verdict_on_a_socket_tilted_on_the_bolt(searched):
+    seated, state = searched
+    assert not np.any((state.found & ~seated)[3:])
 
 
 def test_goal_checks_on_hand_built_curves():

@@ -86,7 +86,7 @@ class SearchConfig:
     max_dz_m: float = 0.002
     drop_m: float = 0.005
     wiggle_m: float = 0.003
-    wiggle_n: float = 2.0
+    wiggle_n: float = 4.5
     descend_ticks: int = 8
     check_ticks: int = 4
     control_every: int = 5

@@ -104,7 +104,7 @@ def default_config() -> dict[str, Any]:
             "block_n": 3.0,  # load after the drop above which the socket rests on something
             "drop_m": 0.005,  # fall below the search's highest point that means "dropped in"
             "wiggle_m": 0.003,  # the seating check's sideways probe
-            "wiggle_n": 2.0,  # ... seated when the load along the probe exceeds this
+            "wiggle_n": 4.5,  # ... seated when the load along the probe exceeds this (measured: seated 5.6-17 N, a socket resting tilted on the bolt top 2-3.7 N)
             "control_every": 5,  # physics steps per control tick
         },
         "metric": {
