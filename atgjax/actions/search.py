@@ -146,13 +146,6 @@ class SearchState:
     check_torque: jnp.ndarray = None
     descend_load: jnp.ndarray = None
 
-    @classmethod
-    def idle(cls) -> SearchState:
-        z3 = jnp.zeros((3,), jnp.float32)
-        f, i = jnp.asarray(False), jnp.asarray(0, jnp.int32)
-        return cls(jnp.asarray(IDLE, jnp.int32), i, z3, jnp.asarray(0.0, jnp.float32), z3, z3, f, f, f, i, z3, z3, z3,
-                   jnp.asarray(0.0, jnp.float32))
-
 
 @struct.dataclass
 class SpiralSearch:
