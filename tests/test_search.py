@@ -139,7 +139,7 @@ def searched():
         worlds = move(worlds, d)
     cfg = SearchConfig()
     search = SpiralSearch.create(model, cfg)
-    rest = jax.vmap(lambda d: jnp.concatenate([search.force(d), search.force(d, search.torque_adr)]))(worlds.data)
+    rest = jax.vmap(search.wrist)(worlds.data)
     drop = 0.01 + DIMENSIONS["bolt_height_above_plate"] + 0.003
     worlds = move(worlds, np.tile([0.0, 0.0, -drop], (b, 1)))
     worlds = move(worlds, np.zeros((b, 3)))

@@ -204,6 +204,10 @@ class SpiralSearch:
         f_world = data.site_xmat[self.wrist_site] @ f_site
         return data.site_xmat[self.body_site].T @ f_world
 
+    def wrist(self, data):
+        """(6,) wrist force and torque in the robot body frame (the `rest` argument of a search's start)."""
+        return jnp.concatenate([self.force(data), self.force(data, self.torque_adr)])
+
     def start(self, data, rest_force, rest_torque, enabled=True) -> SearchState:
         """The state right after the seating drop: SEARCH if the socket rests on something, else CHECK.
 

@@ -319,8 +319,7 @@ class SocketSim:
         err_pre = np.linalg.norm(np.asarray(socket_position(self.model, worlds.data)) - approach, axis=1)
         rest = None
         if self.search is not None:
-            rest = jax.vmap(lambda d: jnp.concatenate([self.search.force(d), self.search.force(d, self.search.torque_adr)]))(
-                worlds.data)
+            rest = jax.vmap(self.search.wrist)(worlds.data)
         seat = np.broadcast_to(np.asarray(policy.seat_offset, np.float32), (b, 3))
         worlds = self.move(worlds, seat, lc.move_steps)
         for _ in range(lc.seat_rollouts - 1):
@@ -444,7 +443,7 @@ def closed_loop(world, obs0, observe_fn, command_fn, move_fn, measure_fn, seat_o
     Args:
       world: the state (any pytree); obs0: the first observation.
       observe_fn(world, k) -> obs; command_fn(obs) -> (delta (3,), ok ()); move_fn(world, delta (3,)) -> world;
-      measure_fn(world) -> pytree, evaluated once at k = I.
+      measure_fn(world) -> pytree; its value at k = I (before the seating move) is returned.
       seat_offset: (3,) the seating a_RP's move; gain: fraction of each command applied.
 
     Returns:
@@ -547,8 +546,7 @@ def _episode(world, st: EpisodeStatic, ec: EpisodeConfig):
 
         def measure_fn(w):  # the a_VV's end (Fig. 11's metric) and the wrist load with the tool hanging free
             err = jnp.linalg.norm(w.data.site_xpos[ec.socket_site] - (w.data.site_xpos[ec.bolt_site] + up))
-            rest = (jnp.zeros((6,), jnp.float32) if st.search is None else
-                    jnp.concatenate([st.search.force(w.data), st.search.force(w.data, st.search.torque_adr)]))
+            rest = jnp.zeros((6,), jnp.float32) if st.search is None else st.search.wrist(w.data)
             return err, rest
 
         def move_fn(w, delta):
