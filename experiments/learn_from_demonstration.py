@@ -36,7 +36,7 @@ from atgjax.learn import build_atg, draw_selection, load_demonstration, save_dem
 from atgjax.learn.demonstrators import DemoSim, record_task
 from atgjax.learn.tasks import TASKS, task_spec
 from atgjax.sim.truth import geom_ids
-from atgjax.studies.perception import features_on_geoms
+from atgjax.perception import features_on_geoms
 from atgjax.utils import atomic_write_json
 from atgjax.utils.jaxsetup import enable_compilation_cache
 

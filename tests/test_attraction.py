@@ -1,4 +1,4 @@
-"""Region of attraction of a palm goal by batched MJX rollouts (`atgjax.sim.frame_attraction_rollout` feeding
+"""Region of attraction of a palm goal by batched MJX rollouts (`atgjax.attraction.frame_attraction_rollout` feeding
 `atgjax.graph.estimate_region_of_attraction`): starts placed exactly, radii inside the estimate converge, radii
 the controller cannot recover from (beyond its step budget, beyond the arm's reach sphere) are rejected."""
 
@@ -9,6 +9,7 @@ import pytest
 from mujoco import mjx
 
 from atgjax import sim
+from atgjax.actions import attraction
 from atgjax.graph import estimate_region_of_attraction
 from atgjax.sim.scenes import REACH_RADIUS_M, SHOULDER_M
 
@@ -31,7 +32,7 @@ def scene():
 def test_start_worlds_place_the_palm_and_carry_the_welded_ratchet(scene):
     model, mjx_model = scene
     offsets = np.array([[0.05, 0.0, 0.0], [0.0, -0.03, 0.04], [-0.02, 0.02, -0.06]], np.float32)
-    worlds = sim.frame_start_worlds(model, GOAL, offsets, mjx_model=mjx_model)
+    worlds = attraction.frame_start_worlds(model, GOAL, offsets, mjx_model=mjx_model)
     d0 = mujoco.MjData(model)
     mujoco.mj_kinematics(model, d0)
     palm, ratchet = model.site("right_palm").id, model.body("ratchet").id
@@ -43,14 +44,14 @@ def test_start_worlds_place_the_palm_and_carry_the_welded_ratchet(scene):
         np.testing.assert_allclose(d.xquat[ratchet], d0.xquat[ratchet], atol=1e-6)
         assert np.all(d.qvel == 0)
     with pytest.raises(ValueError, match="offsets"):
-        sim.frame_start_worlds(model, GOAL, np.zeros((3, 2)), mjx_model=mjx_model)
+        attraction.frame_start_worlds(model, GOAL, np.zeros((3, 2)), mjx_model=mjx_model)
     with pytest.raises(ValueError, match="site"):
-        sim.frame_attraction_rollout(model, GOAL, N_STEPS, site="left_palm", mjx_model=mjx_model)
+        attraction.frame_attraction_rollout(model, GOAL, N_STEPS, site="left_palm", mjx_model=mjx_model)
 
 
 def test_region_of_attraction_accepts_recoverable_radii_and_rejects_unreachable_ones(scene):
     model, mjx_model = scene
-    rollout = sim.frame_attraction_rollout(model, GOAL, N_STEPS, control_every=CONTROL_EVERY, record_every=1,
+    rollout = attraction.frame_attraction_rollout(model, GOAL, N_STEPS, control_every=CONTROL_EVERY, record_every=1,
                                            batch=BATCH, mjx_model=mjx_model, max_step_slide_m=MAX_STEP_SLIDE_M)
     # Why 0.4 m and 1.6 m cannot converge (independently of the simulation): in 30 ticks the commanded palm moves
     # at most 30 * (sqrt(3) * 5 mm slides + 0.1 rad * 1 cm palm lever of the hinges) = 0.29 m inside the reach

@@ -15,7 +15,7 @@ from atgjax.learn.demonstrators import DemoSim, euler_xyz, ground_truth_free, re
 from atgjax.learn.tasks import drill_variations, ratchet_variations, task_spec
 from atgjax.sim.sensors import FRAME_INDEX
 from atgjax.sim.truth import geom_ids
-from atgjax.studies.perception import features_on_geoms
+from atgjax.perception import features_on_geoms
 
 SIZE = 67
 PERCEIVED = {"feature_ids", "feature_level", "feature_response", "feature_xyz", "feature_uv", "feature_valid",

@@ -12,7 +12,7 @@ def test_oracle_features_are_the_object_points_in_the_world():
 
     from atgjax.sim.scenes import build_model
     from atgjax.sim.worlds import Perturbation, make_worlds
-    from atgjax.studies.perception import ORACLE_POINTS, PerceptionConfig, observe, perception_params
+    from atgjax.perception import ORACLE_POINTS, PerceptionConfig, observe, perception_params
 
     model = build_model("socket_placement")
     pp = perception_params(model, {})
@@ -42,7 +42,7 @@ def test_oracle_features_are_the_object_points_in_the_world():
 
 def test_oracle_config_is_checked():
     from atgjax.studies import socket_config
-    from atgjax.studies.perception import PerceptionConfig
+    from atgjax.perception import PerceptionConfig
 
     with pytest.raises(ValueError, match="features"):
         PerceptionConfig(features="nope")

@@ -1,6 +1,7 @@
 """Actions in control-basis form φ|^σ_τ: action types a_RV / a_RP / a_VV, potentials φ_R / φ_V, goals,
 structural search (ICRA'17 §III-A5). Controllers that descend φ live in `atgjax.actions.controllers`."""
 
+from atgjax.actions.attraction import frame_attraction_rollout, frame_start_worlds
 from atgjax.actions.controllers import (
     ControllerState,
     PotentialController,
@@ -39,6 +40,8 @@ from atgjax.actions.types import (
 )
 
 __all__ = [
+    "frame_attraction_rollout",
+    "frame_start_worlds",
     "ControllerState",
     "PotentialController",
     "hand_ctrl",

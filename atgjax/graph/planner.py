@@ -212,41 +212,80 @@ def next_edge(datg: DeviceATG, dist, start, edge_usable, equiv_cost):
     return _walk(start, n, n_edges, best_link, dst[best_link], best_score, dist)
 
 
-def _plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArrays, has_action, goal,
-               params: PlannerParams, sweep_unroll: int | None = None, sweep_mode: str | None = None,
-               sweep_hops: int | None = None) -> PlanResult:
-    belief, maps = filter_step(belief, datg, obs.loglik, obs.cluster_valid, last_action, has_action, params.filter)
+def plan_from_maps(datg: DeviceATG, maps, goal, equiv_cost, fallback=None, sweep_unroll: int | None = None,
+                   sweep_mode: str | None = None, sweep_hops: int | None = None):
+    """The planner's decision for given MAP nodes: the first action edge of the shortest path to `goal`.
+
+    An a_VV edge is usable only while both its tool and target aspects are MAP nodes (`usable_edges`). The
+    cluster whose MAP node is nearest the goal acts. When no MAP node reaches the goal and `fallback` is given,
+    each MAP node is replaced by its fallback node (the merge of similar nodes, 000 §III-D: plan from the most
+    similar node that has a path; `atgjax.agent.task.fallback_nodes` builds the table on the host).
+
+    Args:
+      datg: the graph; maps: (C,) int32 MAP node per cluster (-1: cluster not observed); goal: () int32;
+      equiv_cost: () cost of an equivalence link; fallback: (N,) int32 or None (-1: no fallback).
+
+    Returns:
+      dict: edge () int32 (-1: at the goal or no path), cluster () int32 (-1: none reaches the goal), start
+      () int32 the node planned from, cost () float32, at_goal () bool, merged () bool (the fallback was used),
+      dist (N,) float32, converged () bool, usable (E,) bool, maps (C,) int32 the MAP nodes planned with (the
+      fallback nodes when merged: an action's clusters are looked up in these).
+    """
     n = datg.node_capacity
     observed = jnp.any(jnp.arange(n, dtype=jnp.int32)[None, :] == maps[:, None], axis=0)  # maps = -1: none
     usable = usable_edges(datg, observed)
+    ctab = None
     if datg.has_plan_tables:
         sweep_mode = datg.plan_sweep_mode if sweep_mode is None else sweep_mode
         sweep_hops = datg.plan_hops if sweep_hops is None else sweep_hops
-        ctab = _table_costs(datg, usable, params.equiv_cost)
-        links = _links(datg, usable, params.equiv_cost) if sweep_mode == "scatter" else None
+        ctab = _table_costs(datg, usable, equiv_cost)
+        links = _links(datg, usable, equiv_cost) if sweep_mode == "scatter" else None
         # Default: every static sweep unrolled (H100, 2026-12-13: the fastest variant at 31 / 10^3 / 10^4 nodes,
         # 0.30 / 0.37 / 0.37 ms per call and 0.047 / 0.063 / 0.087 ms per step inside a jitted loop).
         unroll = datg.plan_sweeps if sweep_unroll is None else sweep_unroll
         dist, converged = _table_distances(datg, goal, ctab, datg.plan_sweeps, unroll, sweep_mode, links,
                                            sweep_hops)
     else:
-        dist, converged = distances_to_goal(datg, goal, usable, params.equiv_cost), jnp.asarray(True)
-    d_map = jnp.where(maps >= 0, dist[jnp.clip(maps, 0, n - 1)], jnp.inf)
-    cluster = jnp.argmin(d_map).astype(jnp.int32)
-    cost = d_map[cluster]
+        dist, converged = distances_to_goal(datg, goal, usable, equiv_cost), jnp.asarray(True)
+
+    def nearest(nodes):
+        d = jnp.where(nodes >= 0, dist[jnp.clip(nodes, 0, n - 1)], jnp.inf)
+        c = jnp.argmin(d).astype(jnp.int32)
+        return c, d[c]
+
+    cluster, cost = nearest(maps)
     reachable = jnp.isfinite(cost)
     start = jnp.where(reachable, maps[cluster], -1)
     if datg.has_plan_tables:
         edge = _table_next_edge(datg, dist, start, ctab)
     else:
-        edge = next_edge(datg, dist, start, usable, params.equiv_cost)
-    at_goal = reachable & (edge < 0)
+        edge = next_edge(datg, dist, start, usable, equiv_cost)
+    out = {"edge": edge, "cluster": jnp.where(reachable, cluster, -1), "start": start, "cost": cost,
+           "at_goal": reachable & (edge < 0), "merged": jnp.asarray(False), "dist": dist, "converged": converged,
+           "usable": usable, "maps": maps}
+    if fallback is None:
+        return out
+    # The merge: each MAP node stands for its fallback node (which then counts as observed, so an a_VV between
+    # merged nodes is usable); taken only when no MAP node reaches the goal itself.
+    alt = jnp.where(maps >= 0, fallback[jnp.clip(maps, 0, n - 1)], -1).astype(jnp.int32)
+    alt_out = plan_from_maps(datg, alt, goal, equiv_cost, None, sweep_unroll, sweep_mode, sweep_hops)
+    merged = ~reachable & jnp.isfinite(alt_out["cost"])
+    out = jax.tree_util.tree_map(lambda a, b: jnp.where(merged, a, b), alt_out, out)
+    return {**out, "merged": merged}
+
+
+def _plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArrays, has_action, goal,
+               params: PlannerParams, sweep_unroll: int | None = None, sweep_mode: str | None = None,
+               sweep_hops: int | None = None) -> PlanResult:
+    belief, maps = filter_step(belief, datg, obs.loglik, obs.cluster_valid, last_action, has_action, params.filter)
+    p = plan_from_maps(datg, maps, goal, params.equiv_cost, None, sweep_unroll, sweep_mode, sweep_hops)
+    edge = p["edge"]
     act = jax.tree.map(lambda x: x[jnp.maximum(edge, 0)], datg.edge_action)
     goals = action_goals(act, obs.feature_ids, obs.feature_xyz, obs.feature_valid, obs.frame_pos, obs.frame_quat)
     goals = goals.replace(valid=goals.valid & (edge >= 0), orient_valid=goals.orient_valid & (edge >= 0))
-    return PlanResult(belief=belief, map_nodes=maps, edge_id=edge, cluster=jnp.where(reachable, cluster, -1),
-                      cost=cost, at_goal=at_goal, goals=goals,
-                      search_cov=jnp.where(edge >= 0, act.search_cov, 0.0), dist=dist, converged=converged)
+    return PlanResult(belief=belief, map_nodes=maps, edge_id=edge, cluster=p["cluster"], cost=p["cost"],
+                      at_goal=p["at_goal"], goals=goals, search_cov=jnp.where(edge >= 0, act.search_cov, 0.0),
+                      dist=p["dist"], converged=p["converged"])
 
 
 _plan_step_jit = jax.jit(_plan_step)

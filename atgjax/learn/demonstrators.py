@@ -3,7 +3,7 @@ variation of object placement and in-hand pose, and mark the keyframes with `Rec
 
 A scripted demonstrator may read ground-truth poses (where the ratchet lies, where the drill handle is); the
 learner may not: ground truth goes only into `Demonstration.meta["truth"]`; observations hold only what the
-robot perceives (`atgjax.studies.perception.observe`: render -> table plane + Euclidean clusters ->
+robot perceives (`atgjax.perception.observe`: render -> table plane + Euclidean clusters ->
 hierarchical CNN features -> world frame, plus robot frames, grasp flags and the wrist force).
 
 Physics: C MuJoCo (`mujoco.mj_step`, host side, like a teleoperation session) driving the scene's position
@@ -98,7 +98,7 @@ def _yaw_quat(a: float) -> np.ndarray:
 
 @functools.lru_cache(maxsize=8)
 def _observe_fn(pcfg):
-    from atgjax.studies.perception import observe
+    from atgjax.perception import observe
 
     return jax.jit(lambda mm, d, pp, k: observe(mm, d, pp, k, pcfg, holding=False))
 
@@ -125,7 +125,7 @@ class DemoSim:
 
         from atgjax.sim.grasp import build_model_with_weld
         from atgjax.sim.scenes import build_model, name_id
-        from atgjax.studies.perception import PerceptionConfig, perception_params
+        from atgjax.perception import PerceptionConfig, perception_params
 
         self.spec = spec
         if spec.scene == "drill":

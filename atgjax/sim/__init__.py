@@ -7,7 +7,6 @@ renderer, robot frames + wrist force, and ground truth. Controllers live in `atg
     out = render_batch(mjx_model, worlds.data, HEAD_CAMERA, 227, 227, shading)
 """
 
-from atgjax.sim.attraction import frame_attraction_rollout, frame_start_worlds
 from atgjax.sim.render import (
     RenderOutput,
     Shading,
@@ -57,8 +56,6 @@ __all__ = [
     "camera_intrinsics",
     "camera_pose",
     "force_feature",
-    "frame_attraction_rollout",
-    "frame_start_worlds",
     "hand_joint_names",
     "is_seated",
     "make_worlds",

@@ -35,15 +35,13 @@ from flax import struct
 
 from atgjax.actions.potentials import goals_from_features, match_features
 from atgjax.actions.search import SearchConfig, SpiralSearch
-from atgjax.aspects import DEFAULT_LOCATION_FRAMES, Aspect, AspectBank, log_likelihood
+from atgjax.aspects import AspectBank, log_likelihood
 from atgjax.sim.rollout import rollout
 from atgjax.sim.scenes import name_id
-from atgjax.sim.sensors import FRAME_INDEX
 from atgjax.sim.truth import bolt_position, is_seated, socket_error, socket_position
 from atgjax.sim.worlds import Perturbation, make_worlds
-from atgjax.studies.perception import PerceptionConfig, PerceptionParams, observe
+from atgjax.perception import PerceptionConfig, PerceptionParams, observation_aspects, observe
 
-LOCATION_FRAMES = DEFAULT_LOCATION_FRAMES  # aspects' location descriptor: the paper's shoulders and palms
 TOOL_LABEL, TARGET_LABEL = 0, 1
 
 
@@ -66,21 +64,6 @@ class VVPolicy:
     bank: AspectBank
     bank_label: jnp.ndarray
     seat_offset: jnp.ndarray
-
-
-def observation_aspects(obs) -> Aspect:
-    """Aspects (C stacked) of an observation's clusters; world frame for xyz and the location frames."""
-    idx = jnp.asarray([FRAME_INDEX[n] for n in LOCATION_FRAMES])
-    c = obs.feature_ids.shape[0]
-    frames = jnp.broadcast_to(obs.frame_pos[idx][None], (c, idx.shape[0], 3))
-    w = obs.feature_valid.astype(jnp.float32)
-    centroid = jnp.sum(obs.feature_xyz * w[..., None], axis=1) / jnp.maximum(jnp.sum(w, axis=1), 1.0)[:, None]
-    return Aspect(
-        ids=jnp.where(obs.feature_valid[..., None], obs.feature_ids, -1), level=obs.feature_level,
-        response=jnp.where(obs.feature_valid, obs.feature_response, 0.0), xyz=obs.feature_xyz,
-        valid=obs.feature_valid, centroid=centroid, frames_xyz=frames, frames_valid=jnp.ones(frames.shape[:2], bool),
-        force=jnp.zeros((c, 3)), force_valid=jnp.zeros((c,), bool), proprio=jnp.zeros((c, 0, 3)),
-        proprio_valid=jnp.zeros((c, 0), bool))
 
 
 def assign_clusters(obs, policy: VVPolicy):

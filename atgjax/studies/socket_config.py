@@ -58,7 +58,7 @@ def default_config() -> dict[str, Any]:
             # the default traces 8 conv5 features; pass [3, 3, 3] together with a trained weights file.
             "n_per_layer": [8, 0, 0],
             # "cnn" (the paper's features) or "oracle": a DIAGNOSTIC that replaces the CNN features by fixed
-            # object points read from the simulator (perfect re-identification; atgjax.studies.perception
+            # object points read from the simulator (perfect re-identification; atgjax.perception
             # .ORACLE_POINTS), so the ATG loop's own accuracy can be told apart from the perception's.
             "features": "cnn",
             # CNN matmul/conv precision: "highest" (float32; a GPU reproduces the CPU's feature choices) or

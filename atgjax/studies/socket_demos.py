@@ -25,7 +25,8 @@ from atgjax.sim.render import camera_intrinsics
 from atgjax.sim.scenes import DIMENSIONS
 from atgjax.sim.sensors import ROBOT_FRAMES
 from atgjax.sim.truth import bolt_position, socket_position
-from atgjax.studies.pipeline import TARGET_LABEL, TOOL_LABEL, VVPolicy, observation_aspects
+from atgjax.perception import observation_aspects
+from atgjax.studies.pipeline import TARGET_LABEL, TOOL_LABEL, VVPolicy
 
 
 def _pad_rows(rows: np.ndarray, n: int) -> np.ndarray:

@@ -47,7 +47,7 @@ def _versions() -> dict[str, str]:
 def build_sim(cfg: dict[str, Any]):
     """The scene, weights and `SocketSim` of a resolved config. Returns (sim, weights identity)."""
     from atgjax.sim.scenes import build_model, name_id
-    from atgjax.studies.perception import PerceptionConfig, perception_params
+    from atgjax.perception import PerceptionConfig, perception_params
     from atgjax.studies.pipeline import LoopConfig, SocketSim
     from atgjax.vision import resolve_weights
 
@@ -83,7 +83,7 @@ def _learn_pool(cfg, demos, demo_views, variants, head_geoms, log) -> tuple[dict
     Returns:
       (variant key -> `VVPolicy` or None (no a_VV edge learned), variant key -> info dict for summary.json).
     """
-    from atgjax.studies.perception import features_on_geoms
+    from atgjax.perception import features_on_geoms
     from atgjax.studies.socket_demos import learn_policy
 
     cap = 2 * int(cfg["demos"]["pool_size"])

@@ -1,8 +1,8 @@
-"""Perception of one simulated world for the socket-placement study: render → plane + clusters → features.
+"""Perception of one simulated world: render → plane + clusters → features (demonstrations, trials, the agent).
 
     render (JAX ray caster, `atgjax.sim.render`) → depth → RANSAC table plane → Euclidean clusters →
     dilated cluster masks → hierarchical CNN features per cluster (`atgjax.vision.hierarchical_features`)
-    → feature xyz camera → world → `atgjax.learn.Observation` (+ the robot frames)
+    → feature xyz camera → world → `atgjax.perception.Observation` (+ the robot frames)
 
 One function for demonstrations and test trials alike, so both see the world the same way. Unbatched and
 jit-able (vmap it over worlds); the static sizes live in `PerceptionConfig`.
@@ -19,7 +19,7 @@ from flax import struct
 
 from atgjax.geometry import se3
 from atgjax.geometry.masks import segment_objects
-from atgjax.learn.demonstration import Observation
+from atgjax.perception.observation import Observation
 from atgjax.sim.render import Shading, camera_intrinsics, camera_pose, render, shading_from_model
 from atgjax.sim.sensors import FRAME_INDEX, robot_frames
 from atgjax.vision.hierarchical import hierarchical_features

@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from atgjax.actions.controllers import PotentialController
 from atgjax.sim.rollout import rollout as _rollout
 from atgjax.sim.scenes import hand_joint_names, name_id
 
@@ -176,7 +177,6 @@ def frame_attraction_rollout(model, goal_xyz, n_steps: int, *, site: str | None 
     """
     from mujoco import mjx
 
-    from atgjax.actions.controllers import PotentialController
 
     goal, site, site_id, _ = _check_frame(model, goal_xyz, site, side)
     n_steps, control_every = int(n_steps), int(control_every)
