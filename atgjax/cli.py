@@ -2,7 +2,7 @@
 
     atgjax --help
     atgjax version
-    atgjax run CONFIG.yaml [--set key=value ...] [--out DIR]
+    atgjax run CONFIG.yaml [--set key=value ...] [--out DIR] [--overwrite]
     atgjax bench NAME [--quick] [--json OUT]
     atgjax demo [--out DIR]
     atgjax train CONFIG.yaml [--set key=value ...] [--out DIR]
@@ -30,6 +30,11 @@ EXPERIMENTS = {
 VALIDATORS = {
     "socket_placement": "atgjax.studies.socket_config:resolve_config",
     "pose_estimation": "atgjax.studies.pose_estimation:resolve_config",
+}
+# Experiment name -> "module:function(resolved config, out_dir)" that raises ResultsError when the run would
+# replace finished results in out_dir (another config or code, a corrupt resume record); `--overwrite` skips it.
+OUTPUT_CHECKS = {
+    "socket_placement": "atgjax.studies.socket_config:check_output_folder",
 }
 
 # Benchmark name -> file under benchmarks/ with `main(quick: bool, json_out: str | None) -> dict`.
@@ -71,31 +76,49 @@ def _check_writable(out_dir: Path) -> None:
 
 
 def _cmd_run(args) -> int:
+    from atgjax.studies.results import ResultsError, discard_results
     from atgjax.utils.config import load_config, parse_overrides, deep_merge
 
-    # Everything up to the run itself is input checking: report a bad file, key or value in one line (exit 2).
-    # The run is not wrapped, so a failure inside it keeps its traceback.
+    # Everything up to the run itself is input checking: report a bad file, key or value, or finished results
+    # the run would replace, in one line (exit 2), with nothing written. The run is not wrapped, so a failure
+    # inside it keeps its traceback.
     try:
         config = load_config(args.config)
         experiment = config.get("experiment")
-        if experiment not in EXPERIMENTS:
+        if not isinstance(experiment, str) or experiment not in EXPERIMENTS:
             known = ", ".join(sorted(EXPERIMENTS))
             raise ValueError(f"{args.config}: key 'experiment' must be one of {known}; got {experiment!r}")
         # Not strict here: a short config (e.g. the quick one) lists only what it changes, so an override may
         # name a key the file omits; the experiment's validator checks every key against its own defaults.
         config = deep_merge(config, parse_overrides(args.set), strict=False)
-        if experiment in VALIDATORS:
-            _resolve(VALIDATORS[experiment])(config)
+        resolved = _resolve(VALIDATORS[experiment])(config) if experiment in VALIDATORS else None
         out_dir = Path(args.out) if args.out else Path("results") / experiment
         _check_writable(out_dir)
+        if experiment in OUTPUT_CHECKS and not args.overwrite and out_dir.is_dir():
+            _resolve(OUTPUT_CHECKS[experiment])(resolved, out_dir)
     except (OSError, KeyError, ValueError, TypeError) as exc:
-        print(f"atgjax run: {_config_error(exc)}", file=sys.stderr)
+        print(f"atgjax run: {_one_line(exc)}", file=sys.stderr)
         return 2
-    summary = _resolve(EXPERIMENTS[experiment])(config, out_dir)
+    if args.overwrite and out_dir.is_dir():
+        gone = discard_results(out_dir)
+        if gone:
+            print(f"atgjax run: --overwrite: removed the earlier results {', '.join(p.name for p in gone)} from "
+                  f"{out_dir}", file=sys.stderr)
+    try:
+        summary = _resolve(EXPERIMENTS[experiment])(config, out_dir)
+    except ResultsError as exc:  # the results store refused to replace finished results
+        print(f"atgjax run: {_one_line(exc)}", file=sys.stderr)
+        return 2
     print(f"atgjax run: {experiment} finished; results in {out_dir.resolve()}")
     if isinstance(summary, dict) and summary.get("headline"):
         print(summary["headline"])
     return 0
+
+
+def _one_line(exc: BaseException) -> str:
+    """The message on one line, printable on any stream (undecodable file-name bytes shown as \\udcXX)."""
+    text = " ".join(_config_error(exc).split())
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 def _cmd_bench(args) -> int:
@@ -121,7 +144,7 @@ def _cmd_train(args) -> int:
 
         resolve_config(config)
     except (OSError, KeyError, ValueError, TypeError) as exc:
-        print(f"atgjax train: {_config_error(exc)}", file=sys.stderr)
+        print(f"atgjax train: {_one_line(exc)}", file=sys.stderr)
         return 2
     from atgjax.train import train
 
@@ -153,6 +176,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("config", help="path to a YAML config (its 'experiment' key picks the study)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key (dotted), repeatable")
     p.add_argument("--out", metavar="DIR", help="output folder (default: results/<experiment>)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace finished results in the output folder that belong to another config or code (or "
+                        "whose resume record is corrupt); without it such a folder is refused")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("bench", help="time ours beside a reference implementation")

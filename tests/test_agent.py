@@ -178,3 +178,17 @@ def test_make_task_rejects_bad_arguments():
         make_task(g.freeze(), goal, bank, search_edges=[7])
     with pytest.raises(TypeError, match="datg"):
         make_task(g, goal, bank)
+
+
+def test_match_clusters_follows_the_moved_tool_when_segmentation_reorders_clusters():
+    from atgjax.agent.step import match_clusters
+
+    track = jnp.asarray([[0.40, 0.10, 0.02], [0.35, 0.05, 0.15]])  # bolt, tool (already moved by the command)
+    new = jnp.asarray([[0.36, 0.05, 0.14], [0.40, 0.10, 0.02]])  # the tool is now the larger cluster: slot 0
+    v = jnp.asarray([True, True])
+    assert np.asarray(match_clusters(new, v, track, v)).tolist() == [1, 0]
+    assert np.asarray(match_clusters(track, v, track, v)).tolist() == [0, 1]
+    assert np.asarray(match_clusters(new, v, track, jnp.asarray([False, False]))).tolist() == [0, 1]
+    t3 = jnp.concatenate([track, jnp.asarray([[0.0, 0.0, 0.5]])])
+    n3 = jnp.concatenate([jnp.asarray([[0.0, 0.01, 0.5]]), new])
+    assert np.asarray(match_clusters(n3, jnp.ones(3, bool), t3, jnp.ones(3, bool))).tolist() == [2, 1, 0]

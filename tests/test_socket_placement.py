@@ -51,9 +51,14 @@ def test_results_store_resumes_and_refuses_other_configs(tmp_path):
     assert again.resumed == 2
     np.testing.assert_array_equal(again.done("main", 2, [0, 1, 7]), [True, False, True])
     assert again.get("main")[1]["socket_error_m"] == pytest.approx(0.004)
-    # A different result-determining config starts over.
+    # A different result-determining config does not destroy them: refused, naming --overwrite ...
     other = socket_config.config_fingerprint(socket_config.resolve_config({"seed": 5}))
-    fresh = results.TrialStore(tmp_path, other)
+    before = (tmp_path / "results.csv").read_bytes()
+    with pytest.raises(results.ResultsError, match="another config or other code.*--overwrite"):
+        results.TrialStore(tmp_path, other)
+    assert (tmp_path / "results.csv").read_bytes() == before
+    # ... and with overwrite the user asked for a fresh start.
+    fresh = results.TrialStore(tmp_path, other, overwrite=True)
     assert fresh.resumed == 0 and not (tmp_path / "results.csv").exists()
     # Chunking does not change results, so it does not block resuming.
     assert socket_config.config_fingerprint(socket_config.resolve_config({"run": {"chunk_trials": 5}})) == fp

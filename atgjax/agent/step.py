@@ -66,6 +66,9 @@ class AgentState:
       last_size: () float32 its last executed translation, metres (inf: none).
       done: () bool the goal aspect was reached (nothing more is executed).
       step: () int32 steps taken (the observation index).
+      track_xyz: (C, 3) float32 each cluster's feature centroid at the last step moved by what the agent
+        commanded since (world frame); track_valid: (C,) bool. The next observation's clusters are matched to
+        these (`match_clusters`), since segmentation numbers clusters by size and a move can change the order.
     """
 
     belief: jnp.ndarray
@@ -76,6 +79,8 @@ class AgentState:
     last_size: jnp.ndarray
     done: jnp.ndarray
     step: jnp.ndarray
+    track_xyz: jnp.ndarray
+    track_valid: jnp.ndarray
 
 
 @struct.dataclass
@@ -101,9 +106,51 @@ def init_state(task: Task, n_clusters: int) -> AgentState:
     p = datg.node_valid.astype(jnp.float32) / jnp.maximum(jnp.sum(datg.node_valid), 1)
     act0 = jax.tree_util.tree_map(lambda x: x[0], datg.edge_action)
     f = jnp.asarray(False)
-    return AgentState(belief=jnp.tile(p[None, :], (int(n_clusters), 1)), last_action=act0, has_action=f,
+    c = int(n_clusters)
+    return AgentState(belief=jnp.tile(p[None, :], (c, 1)), last_action=act0, has_action=f,
                       edge=jnp.asarray(-1, jnp.int32), repeats=jnp.asarray(0, jnp.int32),
-                      last_size=jnp.asarray(jnp.inf, jnp.float32), done=f, step=jnp.asarray(0, jnp.int32))
+                      last_size=jnp.asarray(jnp.inf, jnp.float32), done=f, step=jnp.asarray(0, jnp.int32),
+                      track_xyz=jnp.zeros((c, 3), jnp.float32), track_valid=jnp.zeros((c,), bool))
+
+
+def cluster_centroids(obs):
+    """(C, 3) mean position of each cluster's valid features (world frame), (C,) bool any valid."""
+    w = obs.feature_valid.astype(jnp.float32)
+    n = jnp.sum(w, axis=1)
+    xyz = jnp.sum(obs.feature_xyz * w[..., None], axis=1) / jnp.maximum(n, 1.0)[:, None]
+    return xyz, (n > 0) & obs.cluster_valid
+
+
+def match_clusters(xyz, valid, track_xyz, track_valid):
+    """(C,) int32 for each new cluster the tracked cluster it continues (its row of the carried belief), -1 new.
+
+    Nearest tracked centroid, one-to-one: with C = 2 the better of the two assignments by summed distance, with
+    C > 2 greedy (closest pair first). Before anything is tracked every cluster continues its own slot.
+    """
+    c = xyz.shape[0]
+    d = jnp.linalg.norm(xyz[:, None, :] - track_xyz[None, :, :], axis=-1)
+    ok = valid[:, None] & track_valid[None, :]
+    d = jnp.where(ok, d, jnp.inf)
+    if c == 2:
+        keep = jnp.where(ok[0, 0], d[0, 0], 0.0) + jnp.where(ok[1, 1], d[1, 1], 0.0)
+        swap = jnp.where(ok[0, 1], d[0, 1], 0.0) + jnp.where(ok[1, 0], d[1, 0], 0.0)
+        use_swap = (swap < keep) & (ok[0, 1] | ok[1, 0])
+        perm = jnp.where(use_swap, jnp.asarray([1, 0]), jnp.asarray([0, 1]))
+    else:
+        def pick(carry, _):
+            dd, perm = carry
+            flat = jnp.argmin(dd.reshape(-1))
+            i, j = flat // c, flat % c
+            hit = jnp.isfinite(dd.reshape(-1)[flat])
+            perm = jnp.where(hit, perm.at[i].set(j), perm)
+            dd = jnp.where(hit, dd.at[i, :].set(jnp.inf).at[:, j].set(jnp.inf), dd)
+            return (dd, perm), None
+
+        (_, perm), _ = jax.lax.scan(pick, (d, jnp.full((c,), -1, jnp.int32)), None, length=c)
+        taken = jnp.zeros((c + 1,), bool).at[jnp.where(perm >= 0, perm, c)].set(True)[:c]
+        # clusters without a tracked partner keep their own slot when it is free (else start afresh)
+        perm = jnp.where((perm < 0) & ~taken, jnp.arange(c), perm)
+    return jnp.where(jnp.any(track_valid), perm, jnp.arange(c)).astype(jnp.int32)
 
 
 def node_loglik(slot_loglik, bank_node, bank_valid, n_nodes: int):
@@ -148,6 +195,7 @@ def assign_nodes(belief, cluster_valid, distinct: bool = True):
 
     (_, maps), _ = jax.lax.scan(pick, (logp, -jnp.ones((c,), jnp.int32)), None, length=c)
     return maps.astype(jnp.int32)
+
 
 
 def _edge_action(datg, edge):
@@ -196,7 +244,11 @@ def decide(world, state: AgentState, task: Task, body, cfg: AgentConfig):
     obs = body.observe(world, state.step)
     slot_ll = log_likelihood(observation_aspects(obs), task.bank, task.likelihood)  # (C, S)
     node_ll = node_loglik(slot_ll, task.bank.node_id, task.bank.valid, n)
-    prior = jnp.where(state.has_action, predict(state.belief, datg, state.last_action, fp), state.belief)
+    xyz, cvalid = cluster_centroids(obs)
+    perm = match_clusters(xyz, cvalid, state.track_xyz, state.track_valid)
+    fresh = init_state(task, state.belief.shape[0]).belief
+    carried = jnp.where((perm >= 0)[:, None], state.belief[jnp.maximum(perm, 0)], fresh)
+    prior = jnp.where(state.has_action, predict(carried, datg, state.last_action, fp), carried)
     belief, _ = update(prior, node_ll, obs.cluster_valid)
     maps = assign_nodes(belief, obs.cluster_valid, cfg.distinct_nodes)
     eq = task.planner.equiv_cost
@@ -233,13 +285,19 @@ def decide(world, state: AgentState, task: Task, body, cfg: AgentConfig):
         has_action=frame_act, edge=jnp.where(vv_exec, edge, -1).astype(jnp.int32),
         repeats=jnp.where(vv_exec, repeats + 1, 0).astype(jnp.int32),
         last_size=jnp.where(vv_exec, jnp.linalg.norm(delta), jnp.inf).astype(jnp.float32),
-        done=state.done | at_goal, step=state.step + 1)
+        done=state.done | at_goal, step=state.step + 1, track_xyz=xyz, track_valid=cvalid)
+    # the acting cluster moves with the hand: the a_VV's tool cluster, else the cluster the plan acted from
+    tc, _, _ = vv_clusters(datg, edge, jnp.where(vv_stop, p2["maps"], p1["maps"]))
+    mover = jnp.where(is_vv, tc, jnp.where(vv_stop, p2["cluster"], p1["cluster"]))
+    moved = (jnp.arange(xyz.shape[0]) == mover)[:, None] & execute
+    new = new.replace(track_xyz=jnp.where(moved, xyz + move[None, :], xyz).astype(jnp.float32))
     search = frame_act & task.edge_search[jnp.maximum(edge, 0)]
     dec = Decision(move=move, settle=frame_act, search=search, rest=body.wrist(world))
     info = {"map_nodes": maps2, "edge": jnp.where(execute, edge, -1).astype(jnp.int32), "kind": jnp.where(execute, kind, -1),
             "planned_edge": edge1, "vv_ok": jnp.where(is_vv1, ok1, False), "vv_completed": vv_stop,
             "move": move, "at_goal": at_goal, "merged": jnp.where(vv_stop, p2["merged"], p1["merged"]),
-            "cost": jnp.where(vv_stop, p2["cost"], p1["cost"]), "n_valid_clusters": jnp.sum(obs.cluster_valid)}
+            "cost": jnp.where(vv_stop, p2["cost"], p1["cost"]), "n_valid_clusters": jnp.sum(obs.cluster_valid),
+            "command_m": size1, "repeats": repeats, "last_m": last}
     return dec, new, info
 
 

@@ -40,7 +40,17 @@ _EXT = {"crop": "png", "depthcrop": "png", "maskcrop": "png", "loc": "txt", "pos
 
 
 class WashingtonFormatError(ValueError):
-    """A file of the dataset is missing, misnamed or unreadable; the message names the file."""
+    """A file of the dataset is missing, misnamed or unreadable; the message names the file, on one line."""
+
+
+class WashingtonNotFoundError(WashingtonFormatError, FileNotFoundError):
+    """The dataset root is not a folder, or holds no frames at all; also a FileNotFoundError."""
+
+
+# Crops are cut from a 640x480 Kinect frame; anything far larger is not a crop (and a PNG header can claim
+# gigapixels: Pillow would try to allocate them). The text files hold one or two numbers.
+MAX_IMAGE_SIDE_PX = 8192
+MAX_TEXT_BYTES = 4096
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,13 +170,15 @@ def scan_dataset(
       strict: raise on malformed names and incomplete frames; with False they are noted in `skipped`.
 
     Raises:
-      FileNotFoundError: `root` is not a folder, or holds no frames at all.
+      WashingtonNotFoundError (a WashingtonFormatError and a FileNotFoundError): `root` is not a folder, or
+        holds no frames at all.
       WashingtonFormatError: (strict) a file name does not parse, a file sits in the wrong object folder,
         or a frame lacks its crop, depthcrop or loc file.
     """
     root = Path(root)
     if not root.is_dir():
-        raise FileNotFoundError(f"root: no such folder {str(root)!r} (expected ROOT/<category>/<category>_<instance>/)")
+        raise WashingtonNotFoundError(f"root: no such folder {str(root)!r} (expected "
+                                      f"ROOT/<category>/<category>_<instance>/)")
     keep_videos = {int(v) for v in videos}
     skipped: list[str] = []
     groups: dict[tuple, dict] = {}
@@ -205,9 +217,8 @@ def scan_dataset(
             if labelled_only and "pose" not in paths:
                 skipped.append(f"{name}: unlabelled (no _pose.txt)")
                 continue
-            msg = f"frame {name} in {paths[next(iter(paths))].parent}: missing " + ", ".join(
-                f"{name}_{k}.{_EXT[k]}" for k in missing
-            )
+            folder = paths[next(iter(paths))].parent
+            msg = f"frame {name}: missing " + ", ".join(str(folder / f"{name}_{k}.{_EXT[k]}") for k in missing)
             if strict:
                 raise WashingtonFormatError(msg)
             skipped.append(msg)
@@ -219,45 +230,61 @@ def scan_dataset(
             FrameRecord(category, instance, video, frame, VIDEO_ELEVATION_DEG.get(video, float("nan")), dict(paths))
         )
     if not records and not skipped:
-        raise FileNotFoundError(f"root: no Washington RGB-D frames found under {str(root)!r}")
+        raise WashingtonNotFoundError(f"root: no Washington RGB-D frames found under {str(root)!r}")
     return WashingtonIndex(root=root, records=tuple(records), skipped=tuple(skipped))
 
 
 def _read_png(path: Path, what: str) -> np.ndarray:
-    from PIL import Image, UnidentifiedImageError
+    import warnings
+
+    from PIL import Image
 
     try:
-        with Image.open(path) as im:
-            im.load()
-            if what == "depth":
-                if im.mode not in ("I;16", "I;16B", "I;16L", "I"):
-                    raise WashingtonFormatError(f"{path}: depth image must be 16-bit (millimetres), got mode {im.mode!r}")
-                arr = np.asarray(im).astype(np.int64)
-            elif what == "rgb":
-                arr = np.asarray(im.convert("RGB"))
-            else:
-                arr = np.asarray(im.convert("L"))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # the size check below refuses them
+            with Image.open(path) as im:
+                if max(im.size) > MAX_IMAGE_SIDE_PX or min(im.size) < 1:
+                    raise WashingtonFormatError(f"{path}: the {what} image claims {im.size[0]}x{im.size[1]} pixels "
+                                                f"(a crop is at most {MAX_IMAGE_SIDE_PX} px a side)")
+                im.load()
+                if what == "depth":
+                    if im.mode not in ("I;16", "I;16B", "I;16L", "I"):
+                        raise WashingtonFormatError(f"{path}: depth image must be 16-bit (millimetres), got mode "
+                                                    f"{im.mode!r}")
+                    arr = np.asarray(im).astype(np.int64)
+                elif what == "rgb":
+                    arr = np.asarray(im.convert("RGB"))
+                else:
+                    arr = np.asarray(im.convert("L"))
+    except WashingtonFormatError:
+        raise
     except FileNotFoundError:
         raise WashingtonFormatError(f"{path}: file is missing") from None
-    except (UnidentifiedImageError, OSError, SyntaxError) as err:
-        raise WashingtonFormatError(f"{path}: cannot read the {what} image ({type(err).__name__}: {err})") from None
+    except Exception as err:  # UnidentifiedImageError, OSError (truncated), SyntaxError (bad chunk), ValueError,
+        # DecompressionBombError, MemoryError, struct / zlib errors from damaged streams
+        text = " ".join(str(err).split())[:200]
+        raise WashingtonFormatError(f"{path}: cannot read the {what} image ({type(err).__name__}: {text})") from None
     return arr
 
 
-def _read_numbers(path: Path, count: int, what: str) -> list[float]:
+def _read_numbers(path: Path, count: int, what: str, bound: float) -> list[float]:
     try:
+        if path.stat().st_size > MAX_TEXT_BYTES:
+            raise WashingtonFormatError(f"{path}: {path.stat().st_size} bytes is not a {what} file")
         text = path.read_text(encoding="utf-8", errors="strict")
     except FileNotFoundError:
         raise WashingtonFormatError(f"{path}: file is missing") from None
     except (OSError, UnicodeDecodeError) as err:
-        raise WashingtonFormatError(f"{path}: cannot read the {what} file ({err})") from None
+        raise WashingtonFormatError(f"{path}: cannot read the {what} file ({type(err).__name__}: {err})") from None
     parts = [p for p in re.split(r"[,\s]+", text.strip()) if p]
     try:
         values = [float(p) for p in parts]
     except ValueError:
         values = []
-    if len(values) != count or not all(np.isfinite(values)):
-        raise WashingtonFormatError(f"{path}: expected {count} number(s) for the {what}, got {text.strip()[:60]!r}")
+    if len(values) != count or not all(np.isfinite(values)) or not all(abs(v) <= bound for v in values):
+        shown = " ".join(text.strip().split())[:60]
+        raise WashingtonFormatError(f"{path}: expected {count} finite number(s) within +-{bound:g} for the {what}, "
+                                    f"got {shown!r}")
     return values
 
 
@@ -296,30 +323,37 @@ def load_frame(record: FrameRecord, *, fill_depth: bool = True, require_mask: bo
       require_mask: raise when `_maskcrop.png` is absent (else the whole crop counts as object).
 
     Raises:
-      WashingtonFormatError: a file is missing, unreadable, or its size disagrees with the RGB crop.
+      WashingtonFormatError: a file is missing, a folder, unreadable, not the expected kind of image (depth not
+        16-bit), larger than MAX_IMAGE_SIDE_PX, or its size disagrees with the RGB crop; a loc / pose file that
+        is not 2 / 1 finite numbers in range (loc in whole pixels). The message names the file.
     """
     rgb8 = _read_png(record.paths["crop"], "rgb")
     depth_mm = _read_png(record.paths["depthcrop"], "depth")
     if depth_mm.shape != rgb8.shape[:2]:
         raise WashingtonFormatError(
-            f"{record.paths['depthcrop']}: depth is {depth_mm.shape[1]}x{depth_mm.shape[0]} but the RGB crop is "
-            f"{rgb8.shape[1]}x{rgb8.shape[0]}"
+            f"{record.paths['depthcrop']}: depth is {depth_mm.shape[1]}x{depth_mm.shape[0]} but the RGB crop "
+            f"{record.paths['crop']} is {rgb8.shape[1]}x{rgb8.shape[0]}"
         )
     if "maskcrop" in record.paths:
         mask = _read_png(record.paths["maskcrop"], "mask") > 0
         if mask.shape != rgb8.shape[:2]:
             raise WashingtonFormatError(
-                f"{record.paths['maskcrop']}: mask is {mask.shape[1]}x{mask.shape[0]} but the RGB crop is "
-                f"{rgb8.shape[1]}x{rgb8.shape[0]}"
+                f"{record.paths['maskcrop']}: mask is {mask.shape[1]}x{mask.shape[0]} but the RGB crop "
+                f"{record.paths['crop']} is {rgb8.shape[1]}x{rgb8.shape[0]}"
             )
     elif require_mask:
-        raise WashingtonFormatError(f"frame {record.name}: missing {record.name}_maskcrop.png")
+        missing = record.paths["crop"].with_name(f"{record.name}_maskcrop.png")
+        what = "is not a file" if missing.exists() else "is missing"
+        raise WashingtonFormatError(f"frame {record.name}: {missing} {what} (require_mask=True)")
     else:
         mask = np.ones(rgb8.shape[:2], bool)
-    loc = np.asarray(_read_numbers(record.paths["loc"], 2, "crop location 'x,y'"), np.float64).astype(np.int64)
+    loc_xy = _read_numbers(record.paths["loc"], 2, "crop location 'x,y'", bound=1e5)
+    if any(v != int(v) for v in loc_xy):
+        raise WashingtonFormatError(f"{record.paths['loc']}: the crop location {loc_xy} is not in whole pixels")
+    loc = np.asarray(loc_xy, np.float64).astype(np.int64)
     angle = None
     if "pose" in record.paths:
-        angle = float(_read_numbers(record.paths["pose"], 1, "turntable angle (degrees)")[0])
+        angle = float(_read_numbers(record.paths["pose"], 1, "turntable angle (degrees)", bound=3600.0)[0])
     valid = depth_mm > 0
     depth_m = depth_mm.astype(np.float32) * np.float32(1e-3)
     if fill_depth:

@@ -16,7 +16,7 @@ from atgjax.graph.filter import (
     update,
 )
 from atgjax.graph.identity import check_weights, describe_weights, weights_record
-from atgjax.graph.io import export, load_atg, save_atg, to_dot, to_graphml
+from atgjax.graph.io import ATGFileError, ATGFileNotFoundError, export, load_atg, save_atg, to_dot, to_graphml
 from atgjax.graph.ops import (
     add_background,
     add_equivalent_nodes,
@@ -87,6 +87,8 @@ __all__ = [
     "is_sufficient",
     "layout",
     "load_atg",
+    "ATGFileError",
+    "ATGFileNotFoundError",
     "merge_until_path",
     "node_similarity",
     "reachability_report",

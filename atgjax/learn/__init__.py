@@ -22,6 +22,8 @@ For the socket-placement study (n demonstrations of "put the socket on top of th
 from atgjax.learn import select
 from atgjax.learn.demonstration import (
     Demonstration,
+    DemonstrationError,
+    DemonstrationNotFoundError,
     Observation,
     Step,
     check_observation,
@@ -75,6 +77,8 @@ __all__ = [
     "learn_step",
     "learn_visual_visual",
     "load_demonstration",
+    "DemonstrationError",
+    "DemonstrationNotFoundError",
     "make_observation",
     "save_demonstration",
     "select",

@@ -8,9 +8,12 @@ Frames and units: every position is in the **world frame** (z up), metres; rotat
 rotation matrices (columns = the frame's axes); force is in the robot body frame, newtons.
 
 File format (a folder, no pickle anywhere):
-  `<dir>/keyframes.npz`   every `Observation` field stacked over keyframes, key = field name;
+  `<dir>/keyframes.npz`   every `Observation` field stacked over keyframes, key = field name (`keyframes.b.npz`
+                          instead after an overwrite: the two slots alternate, see `save_demonstration`);
   `<dir>/demo.json`       {"format": "atgjax.demonstration", "version": 1, task, frame_names, steps, camera, meta,
-                           "arrays_sha256", "shapes"}, written last (its presence commits the demonstration).
+                           "arrays_sha256", "shapes", "arrays_file", "header_sha256"}, written last (its rename
+                           commits the demonstration); "arrays_file" names the slot holding the arrays,
+                           "header_sha256" is the digest of the rest (files without either still load).
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ from flax import struct
 
 from atgjax.geometry.camera import Camera
 from atgjax.perception.observation import Observation
-from atgjax.utils import atomic_savez, atomic_write_json, check_array, sha256_file
+from atgjax.utils import atomic_savez, atomic_write_json, check_array, sha256_bytes, sha256_file
 
 FORMAT = "atgjax.demonstration"
 VERSION = 1
@@ -226,16 +229,30 @@ class Demonstration:
         return tuple(s.kind for s in self.steps)
 
 
+ARRAY_FILES = ("keyframes.npz", "keyframes.b.npz")  # the two slots a demonstration's arrays alternate between
+
+
 def save_demonstration(demo: Demonstration, path: str | os.PathLike) -> Path:
-    """Save `demo` to the folder `path` (created), atomically: arrays first, then the JSON that names their hash.
+    """Save `demo` to the folder `path` (created), atomically: arrays first, then the JSON that names their file
+    and hash (its rename commits the demonstration).
+
+    Overwriting a saved demonstration writes the new arrays to the slot file the current demo.json does not name
+    (`ARRAY_FILES`), so a crash or kill at any moment leaves the previous demonstration loadable; the stale slot
+    is removed after the commit.
 
     Returns:
       The folder.
     """
     folder = Path(path)
     folder.mkdir(parents=True, exist_ok=True)
+    current = None
+    try:  # the slot the committed demonstration uses (never overwritten before the new demo.json is in place)
+        current = json.loads((folder / "demo.json").read_bytes().decode("utf-8")).get("arrays_file", ARRAY_FILES[0])
+    except (OSError, ValueError, AttributeError):
+        pass
+    name = ARRAY_FILES[1] if current == ARRAY_FILES[0] else ARRAY_FILES[0]
     arrays = {k: np.asarray(v) for k, v in _fields(demo.keyframes).items() if v is not None}
-    npz_path = atomic_savez(folder / "keyframes.npz", arrays)
+    npz_path = atomic_savez(folder / name, arrays)
     cam = None
     if demo.camera is not None:
         cam = {"fx": float(demo.camera.fx), "fy": float(demo.camera.fy), "cx": float(demo.camera.cx),
@@ -245,51 +262,182 @@ def save_demonstration(demo: Demonstration, path: str | os.PathLike) -> Path:
         "steps": [s.to_json() for s in demo.steps], "camera": cam, "meta": demo.meta,
         "arrays_sha256": sha256_file(npz_path),
         "shapes": {k: [list(v.shape), str(v.dtype)] for k, v in arrays.items()},
+        "arrays_file": name,
     }
+    header["header_sha256"] = _header_digest(header)
     atomic_write_json(folder / "demo.json", header)
+    (folder / ARRAY_FILES[1 - ARRAY_FILES.index(name)]).unlink(missing_ok=True)
     return folder
+
+
+def _header_digest(header: dict) -> str:
+    """SHA-256 of the header's canonical JSON without its own "header_sha256" (so an edit of demo.json that
+    leaves valid JSON, a flipped digit of a step's search_sigma_m say, is still refused)."""
+    body = {k: v for k, v in header.items() if k != "header_sha256"}
+    return sha256_bytes(json.dumps(body, sort_keys=True, separators=(",", ":")).encode("utf-8"))
+
+
+class DemonstrationError(ValueError):
+    """A demonstration folder cannot be loaded (missing or unreadable files, wrong format or version, checksum
+    mismatch, missing / extra / mis-shaped arrays, NaN where a value must be finite, senseless header fields);
+    the message names the file and what is wrong, on one line."""
+
+
+class DemonstrationNotFoundError(DemonstrationError, FileNotFoundError):
+    """The demonstration folder or one of its files is missing (or is not what it should be: a file where the
+    folder should be, a folder where a file should be); also a FileNotFoundError."""
+
+
+_HEADER_KEYS = {"format", "version", "task", "frame_names", "steps", "camera", "meta", "arrays_sha256", "shapes"}
+_STEP_FIELDS = {"kind": str, "hand": str, "reference": str, "structural_search": bool, "search_sigma_m": float,
+                "label": str}
+# fields that must be finite: where the named mask is True (None: everywhere). depth may be NaN (missing).
+_FINITE = {"feature_response": "feature_valid", "feature_xyz": "feature_valid", "feature_uv": "feature_valid",
+           "frame_pos": None, "frame_rot": None, "force": "force_valid", "cam_pos": None, "cam_rot": None,
+           "rgb": None}
+
+
+def _one_line(err: BaseException, limit: int = 200) -> str:
+    text = " ".join(str(err).split())
+    text = text if len(text) <= limit else text[: limit - 3] + "..."
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and bool(np.isfinite(x))
+
+
+def _check_header(header, where: str) -> None:
+    if not isinstance(header, dict):
+        raise DemonstrationError(f"{where}: expected a JSON object, got {type(header).__name__}")
+    if header.get("format") != FORMAT:
+        raise DemonstrationError(f"{where}: not an atgjax demonstration (format {header.get('format')!r})")
+    version = header.get("version")
+    if not (isinstance(version, int) and not isinstance(version, bool) and version == VERSION):
+        raise DemonstrationError(f"{where}: demonstration version {version!r} is not supported (expected {VERSION})")
+    keys = set(header) - {"header_sha256", "arrays_file"}  # files written before these have neither
+    if keys != _HEADER_KEYS:
+        raise DemonstrationError(f"{where}: header keys missing {sorted(_HEADER_KEYS - keys)}, unexpected "
+                                 f"{sorted(keys - _HEADER_KEYS)}")
+    if "header_sha256" in header and header["header_sha256"] != _header_digest(header):
+        raise DemonstrationError(f"{where}: header checksum mismatch (demo.json edited or corrupt)")
+    if not isinstance(header["task"], str) or not header["task"]:
+        raise DemonstrationError(f"{where}: task {header['task']!r} is not a non-empty name")
+    names = header["frame_names"]
+    if not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
+        raise DemonstrationError(f"{where}: frame_names {names!r} is not a list of names")
+    if not isinstance(header["steps"], list):
+        raise DemonstrationError(f"{where}: steps is a {type(header['steps']).__name__}, expected a list")
+    for i, step in enumerate(header["steps"]):
+        if not isinstance(step, dict) or not set(step) <= set(_STEP_FIELDS) or "kind" not in step:
+            raise DemonstrationError(f"{where}: steps[{i}] is {step!r}, expected an object with 'kind' and some of "
+                                     f"{sorted(_STEP_FIELDS)}")
+        for key, typ in _STEP_FIELDS.items():
+            if key in step and not (_number(step[key]) if typ is float else
+                                    (isinstance(step[key], typ) and not (typ is not bool and isinstance(step[key], bool)))):
+                raise DemonstrationError(f"{where}: steps[{i}].{key} is {step[key]!r}, expected "
+                                         f"{'a finite number' if typ is float else typ.__name__}")
+    cam = header["camera"]
+    if cam is not None:
+        keys = {"fx", "fy", "cx", "cy", "width", "height"}
+        if not (isinstance(cam, dict) and set(cam) == keys and all(_number(cam[k]) for k in ("fx", "fy", "cx", "cy"))
+                and cam["fx"] > 0 and cam["fy"] > 0
+                and all(isinstance(cam[k], int) and not isinstance(cam[k], bool) and 0 < cam[k] <= 1 << 16
+                        for k in ("width", "height"))):
+            raise DemonstrationError(f"{where}: camera {cam!r} is not {{fx, fy > 0, cx, cy finite; width, height "
+                                     f"positive integers}}")
+    if not isinstance(header["meta"], dict):
+        raise DemonstrationError(f"{where}: meta is a {type(header['meta']).__name__}, expected a JSON object")
+    if header.get("arrays_file", ARRAY_FILES[0]) not in ARRAY_FILES:
+        raise DemonstrationError(f"{where}: arrays_file {header.get('arrays_file')!r} is not one of {ARRAY_FILES}")
+    if not isinstance(header["arrays_sha256"], str):
+        raise DemonstrationError(f"{where}: arrays_sha256 is {header['arrays_sha256']!r}, expected a hex SHA-256")
+    shapes = header["shapes"]
+    if not (isinstance(shapes, dict) and all(
+            isinstance(v, list) and len(v) == 2 and isinstance(v[0], list) and isinstance(v[1], str)
+            and all(isinstance(d, int) and not isinstance(d, bool) and d >= 0 for d in v[0]) for v in shapes.values())):
+        raise DemonstrationError(f"{where}: shapes is not {{array name: [[sizes...], dtype]}}")
 
 
 def load_demonstration(path: str | os.PathLike) -> Demonstration:
     """Load a demonstration saved by `save_demonstration`, validating format, version, checksum and shapes.
 
     Raises:
-      FileNotFoundError: the folder or one of its files is missing.
-      ValueError: wrong format/version, checksum mismatch (truncated or tampered), missing or mis-shaped arrays.
+      DemonstrationNotFoundError (a DemonstrationError and a FileNotFoundError): the folder or one of its files
+        is missing (or a file stands where the folder should be, a folder where a file should be).
+      DemonstrationError (a ValueError): unreadable or non-UTF-8 JSON; wrong format/version; header fields
+        missing, unexpected or of the wrong type; checksum mismatch (truncated or tampered); arrays missing,
+        unexpected, mis-shaped, of the wrong dtype or with NaN/inf where values must be finite. The message names
+        the file.
     """
     folder = Path(path)
-    head_path, npz_path = folder / "demo.json", folder / "keyframes.npz"
-    for p in (head_path, npz_path):
+    head_path = folder / "demo.json"
+    if not folder.is_dir():
+        what = "is a file, expected a demonstration folder" if folder.exists() else "no such demonstration folder"
+        raise DemonstrationNotFoundError(f"{folder}: {what}")
+
+    def need_file(p: Path) -> None:
         if not p.is_file():
-            raise FileNotFoundError(f"path: no demonstration file {str(p)!r}")
+            raise DemonstrationNotFoundError(f"{p}: {'is a folder, expected a file' if p.is_dir() else 'missing'} "
+                                             f"(no demonstration file)")
+
+    need_file(head_path)
     try:
-        header = json.loads(head_path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise ValueError(f"path: {str(head_path)!r} is not valid JSON ({e})") from None
-    if header.get("format") != FORMAT:
-        raise ValueError(f"path: {str(head_path)!r} is not an atgjax demonstration (format {header.get('format')!r})")
-    if header.get("version") != VERSION:
-        raise ValueError(f"path: demonstration version {header.get('version')!r} is not supported (expected {VERSION})")
-    if sha256_file(npz_path) != header.get("arrays_sha256"):
-        raise ValueError(f"path: {str(npz_path)!r} does not match its recorded sha256 (truncated or modified)")
-    with np.load(npz_path, allow_pickle=False) as data:
-        arrays = {k: data[k] for k in data.files}
-    for key in _REQUIRED:
-        if key not in arrays:
-            raise ValueError(f"path: keyframes.npz lacks the array {key!r}")
-    for key, (shape, dtype) in header.get("shapes", {}).items():
-        if key not in arrays or list(arrays[key].shape) != shape or str(arrays[key].dtype) != dtype:
-            raise ValueError(f"path: array {key!r} does not have the recorded shape {shape} / dtype {dtype}")
+        header = json.loads(head_path.read_bytes().decode("utf-8"))
+    except (OSError, ValueError, RecursionError) as e:  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        raise DemonstrationError(f"{head_path}: is not valid UTF-8 JSON ({_one_line(e)})") from None
+    _check_header(header, str(head_path))
+    npz_path = folder / header.get("arrays_file", ARRAY_FILES[0])
+    need_file(npz_path)
+    if sha256_file(npz_path) != header["arrays_sha256"]:
+        raise DemonstrationError(f"{npz_path}: does not match its recorded sha256 (truncated or modified)")
+    try:
+        f = np.load(npz_path, allow_pickle=False)
+    except Exception as e:  # BadZipFile, pickled data refused, ...
+        raise DemonstrationError(f"{npz_path}: not a readable .npz ({_one_line(e)})") from None
+    if not isinstance(f, np.lib.npyio.NpzFile):
+        raise DemonstrationError(f"{npz_path}: a single .npy array, not an .npz of keyframe arrays")
+    try:
+        with f:
+            arrays = {k: f[k] for k in f.files}
+    except Exception as e:  # CRC / zlib errors, MemoryError for a header claiming a huge shape, ...
+        raise DemonstrationError(f"{npz_path}: not a readable .npz ({_one_line(e)})") from None
+    missing = [k for k in _REQUIRED if k not in arrays]
+    unknown = sorted(set(arrays) - set(_REQUIRED) - set(_OPTIONAL))
+    if missing or unknown:
+        raise DemonstrationError(f"{npz_path}: arrays missing {missing}, unexpected {unknown}")
+    shapes = header["shapes"]
+    if set(shapes) != set(arrays):
+        raise DemonstrationError(f"{head_path}: shapes lists {sorted(shapes)}, but the file holds {sorted(arrays)}")
+    for key, (shape, dtype) in shapes.items():
+        if list(arrays[key].shape) != shape or str(arrays[key].dtype) != dtype:
+            raise DemonstrationError(f"{npz_path}: array {key!r} is {arrays[key].dtype}{list(arrays[key].shape)}, "
+                                     f"not the recorded shape {shape} / dtype {dtype}")
     keyframes = Observation(**{k: arrays.get(k) for k in _REQUIRED + _OPTIONAL})
-    cam = header.get("camera")
-    camera = None
-    if cam is not None:
-        camera = Camera(fx=jnp.float32(cam["fx"]), fy=jnp.float32(cam["fy"]), cx=jnp.float32(cam["cx"]),
-                        cy=jnp.float32(cam["cy"]), width=int(cam["width"]), height=int(cam["height"]))
-    return Demonstration(
-        task=header["task"], frame_names=tuple(header["frame_names"]), keyframes=keyframes,
-        steps=tuple(Step(**s) for s in header["steps"]), camera=camera, meta=header.get("meta", {}),
-    )
+    try:
+        check_observation(keyframes, "keyframes", lead=(np.shape(keyframes.feature_ids)[0],)
+                          if np.ndim(keyframes.feature_ids) else None)
+        for key, mask in _FINITE.items():
+            v = arrays.get(key)
+            if v is None or v.dtype.kind != "f":
+                continue
+            m = np.ones(v.shape, bool) if mask is None else np.broadcast_to(
+                arrays[mask].reshape(arrays[mask].shape + (1,) * (v.ndim - arrays[mask].ndim)), v.shape)
+            if not np.all(np.isfinite(v[m])):
+                raise ValueError(f"keyframes.{key}: NaN or inf values" + (f" where {mask} is True" if mask else ""))
+        if "depth" in arrays and np.isinf(arrays["depth"]).any():
+            raise ValueError("keyframes.depth: inf values (missing depth is 0 or NaN)")
+        cam = header["camera"]
+        camera = None
+        if cam is not None:
+            camera = Camera(fx=jnp.float32(cam["fx"]), fy=jnp.float32(cam["fy"]), cx=jnp.float32(cam["cx"]),
+                            cy=jnp.float32(cam["cy"]), width=int(cam["width"]), height=int(cam["height"]))
+        return Demonstration(
+            task=header["task"], frame_names=tuple(header["frame_names"]), keyframes=keyframes,
+            steps=tuple(Step(**s) for s in header["steps"]), camera=camera, meta=header["meta"],
+        )
+    except (ValueError, TypeError) as e:  # the data model's own checks (shapes, dtypes, steps, frame names)
+        raise DemonstrationError(f"{folder}: {' '.join(str(e).split())}") from None
 
 
 def _fields(obs: Observation) -> dict[str, Any]:

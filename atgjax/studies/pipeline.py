@@ -35,14 +35,17 @@ from flax import struct
 
 from atgjax.actions.potentials import goals_from_features, match_features
 from atgjax.actions.search import SearchConfig, SpiralSearch
+from atgjax.actions.types import KIND_RP, KIND_VV
 from atgjax.aspects import AspectBank, log_likelihood
 from atgjax.sim.rollout import rollout
 from atgjax.sim.scenes import name_id
+from atgjax.sim.sensors import FRAME_INDEX
 from atgjax.sim.truth import bolt_position, is_seated, socket_error, socket_position
 from atgjax.sim.worlds import Perturbation, make_worlds
 from atgjax.perception import PerceptionConfig, PerceptionParams, observation_aspects, observe
 
 TOOL_LABEL, TARGET_LABEL = 0, 1
+FRAME_INDEX_RIGHT_PALM = FRAME_INDEX["right_palm"]
 
 
 @struct.dataclass
@@ -355,6 +358,41 @@ class SocketSim:
         return out
 
 
+    def agent_episode(self) -> AgentEpisode:
+        from atgjax.sim.scenes import DIMENSIONS
+
+        lc = self.lcfg
+        settle = max(int(lc.seat_rollouts) - 1, 0)
+        body_static = (self.pcfg, tuple(int(i) for i in self.slide_act), int(lc.move_steps), settle,
+                       int(lc.search_steps()), int(lc.search.control_every) if lc.search is not None else 5)
+        return AgentEpisode(body_static, lc, name_id(self.model, "site", "socket_tip"),
+                            name_id(self.model, "site", "bolt_top"), float(self.approach_height_m),
+                            float(DIMENSIONS["bolt_height_above_plate"]))
+
+    def agent_static(self, policies: list) -> AgentStatic:
+        """`AgentStatic` with one `socket_task` per policy (None = the ATG has no a_VV edge: a task that never
+        acts, shaped like the first learned one)."""
+        from atgjax.agent import stack_tasks
+
+        ref = next((p for p in policies if p is not None), None)
+        if ref is None:
+            raise ValueError("policies: no ATG has an a_VV edge")
+        search = self.search is not None
+        tasks = [socket_task(ref if p is None else p, search, learned=p is not None) for p in policies]
+        return AgentStatic(self.mjx_model, self.pparams, self.key, self.search, stack_tasks(tasks))
+
+    def agent_sweep(self, worlds, static: AgentStatic, chunk: int | None = None, mesh=None) -> dict[str, np.ndarray]:
+        """Every trial of `worlds` (B) under every task of `static` on the agent loop (`agent_trials`), chunks of
+        trials sharded over devices. Returns (B, A) arrays."""
+        from atgjax.studies.sharding import sharded_map
+
+        t0 = time.perf_counter()
+        out = sharded_map(agent_trials_fn(self.agent_episode()), worlds, static, mesh=mesh, chunk_size=chunk,
+                          batched=True)
+        self._tick("episode_s", t0)
+        return out
+
+
 def stack_policies(policies: list[VVPolicy]) -> VVPolicy:
     """Stack policies of equal capacities along a new leading axis (for vmapping over ATGs)."""
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *policies)
@@ -583,3 +621,133 @@ def run_sequential(worlds, st: EpisodeStatic, ec: EpisodeConfig, device=None) ->
             w = jax.device_put(w, device)
         outs.append(jax.tree_util.tree_map(np.asarray, jax.block_until_ready(fn(w, st))))
     return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *outs)
+
+
+# ------------------------------------------------------------------ the study on the agent loop (production path)
+
+TOOL_NODE, TARGET_NODE, INTERACTION_NODE, SEATED_NODE = 0, 1, 2, 3
+
+
+def socket_task(policy: VVPolicy, search: bool, *, learned: bool = True):
+    """The `atgjax.agent.Task` of one learned socket ATG: its a_VV between the tool and target aspects (nodes 0
+    and 1) into the interaction aspect (node 2) and the seating a_RP (body frame offset of the right palm) into
+    the seated aspect (node 3, the goal), with the structural search on the a_RP when `search`.
+
+    The memory is the policy's bank (the tool's and the target's aspects of every demonstration, tagged with
+    their nodes). The interaction and seated nodes have no memorised aspect: the filter reaches them by
+    predicting with the executed actions. `learned=False` gives a task with no usable edge (the agent never acts).
+    """
+    from atgjax.actions import REF_BODY, RobotProprio, VisualVisual
+    from atgjax.agent import make_task
+    from atgjax.graph import ATG
+
+    palm = FRAME_INDEX_RIGHT_PALM
+    valid = np.asarray(policy.valid, bool)
+    g = ATG("socket", metadata={"task": "socket_on_bolt"})
+    for name in ("tool", "target", "interaction", "seated"):
+        g.add_node(None, name=name)
+    vv = VisualVisual.create(np.asarray(policy.tool_ids), np.asarray(policy.target_ids)[:, None, :],
+                             np.asarray(policy.offsets), frame_id=palm, target_valid=valid[:, None])
+    g.add_visual_visual(TOOL_NODE, TARGET_NODE, INTERACTION_NODE, vv, name="socket over bolt")
+    rp = g.add_edge(INTERACTION_NODE, SEATED_NODE,
+                    RobotProprio.create([palm], np.asarray(policy.seat_offset)[None], reference=REF_BODY),
+                    name="seat (structural search)" if search else "seat")
+    datg = g.freeze(n_slots=int(valid.shape[0]), n_refs=1)
+    if not learned:
+        datg = datg.replace(edge_valid=jnp.zeros_like(datg.edge_valid))
+    return make_task(datg, SEATED_NODE, policy.bank, search_edges=[rp] if search else [])
+
+
+def agent_config(lc: LoopConfig):
+    """The agent loop's knobs of a `LoopConfig`."""
+    from atgjax.agent import AgentConfig
+
+    return AgentConfig(max_repeats=int(lc.max_iterations), converged_m=float(lc.converged_m), gain=float(lc.gain),
+                       combine=lc.combine, consensus_m=float(lc.consensus_m), distinct_nodes=True)
+
+
+def agent_steps(lc: LoopConfig) -> int:
+    """Agent steps of one trial: up to max_iterations a_VV executions, then the step that completes it and seats."""
+    return int(lc.max_iterations) + 1
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentEpisode:
+    """Static description of one trial on the agent loop (hashable; the compiled program's key)."""
+
+    body_static: tuple  # (pcfg, slide_act, move_steps, settle_rollouts, search_steps, search_every)
+    lcfg: LoopConfig
+    socket_site: int
+    bolt_site: int
+    approach_height_m: float
+    seated_drop_m: float
+
+
+@struct.dataclass
+class AgentStatic:
+    """Arrays shared by every trial of a sweep: the body's arrays and the A stacked tasks."""
+
+    mjx_model: Any
+    pparams: PerceptionParams
+    key: jnp.ndarray
+    search: SpiralSearch | None
+    tasks: Any
+
+
+def _agent_body(st: AgentStatic, ae: AgentEpisode):
+    from atgjax.agent import HandBody
+
+    pcfg, slide_act, move_steps, settle, search_steps, search_every = ae.body_static
+    return HandBody(st.mjx_model, st.pparams, st.key, st.search, pcfg=pcfg, slide_act=slide_act,
+                    move_steps=move_steps, settle_rollouts=settle, search_steps=search_steps,
+                    search_every=search_every)
+
+
+def agent_trials(worlds, st: AgentStatic, ae: AgentEpisode) -> dict:
+    """b trials (a batch of worlds) under each of the A tasks of `st`: the agent loop for every (trial, task)
+    as one batch (`atgjax.agent.run_batch`), outputs (b, A): socket_error_m (at the seating a_RP, Fig. 11's
+    metric; at the end if it never ran), seated_error_m, success, iterations (a_VV executions), edge_ok (the a_VV
+    could run at the first step), the search's columns, and the planner's per-step edges / MAP nodes."""
+    from atgjax.agent import run_batch
+
+    lc = ae.lcfg
+    b = jax.tree_util.tree_leaves(worlds)[0].shape[0]
+    a = jax.tree_util.tree_leaves(st.tasks)[0].shape[0]
+    rep = jax.tree_util.tree_map(lambda x: jnp.repeat(x, a, axis=0), worlds)  # (b * a): trial-major
+    tasks = jax.tree_util.tree_map(lambda x: jnp.tile(x, (b,) + (1,) * (x.ndim - 1)), st.tasks)
+    body = _agent_body(st, ae)
+    up = jnp.asarray([0.0, 0.0, ae.approach_height_m], jnp.float32)
+
+    def probe(w):  # ground truth for the metric only (the agent never reads it)
+        return jnp.linalg.norm(w.data.site_xpos[ae.socket_site] - (w.data.site_xpos[ae.bolt_site] + up))
+
+    with jax.default_matmul_precision(body.pcfg.precision):
+        out_w, _, info = run_batch(rep, tasks, body, agent_config(lc), agent_steps(lc), probe=probe)
+    kind = info["kind"]  # (T, b * a)
+    is_rp = kind == KIND_RP
+    seated_step = jnp.argmax(is_rp, axis=0)
+    seated = jnp.any(is_rp, axis=0)
+    def pick(x):  # (T, B, ...) -> (B, ...) at each world's seating step
+        idx = seated_step.reshape((1, -1) + (1,) * (x.ndim - 2))
+        return jnp.take_along_axis(x, idx, axis=0)[0]
+
+    err = jnp.where(seated, pick(info["probe"]), jax.vmap(probe)(out_w))
+    target = out_w.data.site_xpos[:, ae.bolt_site] - jnp.asarray([0.0, 0.0, ae.seated_drop_m], jnp.float32)
+    seated_err = jnp.linalg.norm(out_w.data.site_xpos[:, ae.socket_site] - target, axis=-1)
+    out = {"socket_error_m": err, "seated_error_m": seated_err, "success": seated_err <= lc.seated_tol_m,
+           "iterations": jnp.sum(kind == KIND_VV, axis=0).astype(jnp.int32), "edge_ok": info["vv_ok"][0],
+           "agent_edges": jnp.moveaxis(info["edge"], 0, 1), "agent_maps": jnp.moveaxis(info["map_nodes"], 0, 1)}
+    if "search" in info:
+        sst = jax.tree_util.tree_map(pick, info["search"])
+        out.update({k: jnp.where(seated, v, jnp.zeros_like(v)) for k, v in search_outputs(sst).items()})
+    return jax.tree_util.tree_map(lambda x: x.reshape((b, a) + x.shape[1:]), out)
+
+
+_AGENT_FNS: dict = {}
+
+
+def agent_trials_fn(ae: AgentEpisode):
+    """`fn(worlds, static)` for `sharded_map(..., batched=True)`, one object per `AgentEpisode`."""
+    if ae not in _AGENT_FNS:
+        _AGENT_FNS[ae] = lambda worlds, st: agent_trials(worlds, st, ae)
+    return _AGENT_FNS[ae]

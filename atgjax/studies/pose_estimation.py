@@ -33,7 +33,7 @@ import numpy as np
 
 from atgjax.studies import pose_protocol as protocol
 from atgjax.utils import atomic_write_json, atomic_write_text
-from atgjax.utils.config import deep_merge
+from atgjax.utils.config import ConfigError, deep_merge
 
 
 _TURNTABLE_FIELDS = ("categories", "instances_per_category", "frames_per_turn", "label_every", "width", "height",
@@ -83,21 +83,52 @@ def default_config() -> dict:
 def resolve_config(config: dict | None) -> dict:
     """Merge `config` over `default_config()` and validate it (before anything is written).
 
+    Path-valued keys are checked here too: a `features.weights` file that cannot be used, and for
+    `data.source: washington` a `data.root` that is not a readable dataset folder (scanned, no image read).
+
     Raises:
-      KeyError: a key the study does not know.
-      ValueError: a value out of range (named in the message).
+      UnknownKeyError (a ConfigError and a KeyError): a key the study does not know.
+      ConfigError (a ValueError): a value of the wrong type or out of range, an unusable weights file or dataset
+        root (named in the message).
     """
     cfg = deep_merge(default_config(), copy.deepcopy(dict(config or {})), strict=True)
+    if cfg["experiment"] != "pose_estimation":
+        raise ConfigError(f"experiment: expected 'pose_estimation', got {cfg['experiment']!r}")
     if cfg["protocol"]["memory"] not in ("all", "same_object"):
-        raise ValueError(f"protocol.memory: expected 'all' or 'same_object', got {cfg['protocol']['memory']!r}")
+        raise ConfigError(f"protocol.memory: expected 'all' or 'same_object', got {cfg['protocol']['memory']!r}")
     lk = cfg["likelihood"]
     if lk["reading"] not in _READINGS:
-        raise ValueError(f"likelihood.reading: expected one of {list(_READINGS)}, got {lk['reading']!r}")
+        raise ConfigError(f"likelihood.reading: expected one of {list(_READINGS)}, got {lk['reading']!r}")
     forms = list(lk["forms"])
     bad = [f for f in forms if f not in _FORMS] + ([] if lk["main"] in forms else [lk["main"]])
     if bad or not forms:
-        raise ValueError(f"likelihood.forms / likelihood.main: expected forms from {sorted(_FORMS)} with main among "
-                         f"them, got forms={forms!r}, main={lk['main']!r}")
+        raise ConfigError(f"likelihood.forms / likelihood.main: expected forms from {sorted(_FORMS)} with main among "
+                          f"them, got forms={forms!r}, main={lk['main']!r}")
+    data = cfg["data"]
+    if data["source"] not in ("turntable", "washington"):
+        raise ConfigError(f"data.source: expected 'turntable' or 'washington', got {data['source']!r}")
+    root = data["root"]
+    if root is not None and not (isinstance(root, str) and root):
+        raise ConfigError(f"data.root: expected a folder path or null, got {root!r}")
+    if data["source"] == "washington":
+        from atgjax.data import WashingtonFormatError, scan_dataset
+
+        if not root:
+            raise ConfigError("data.root: required for data.source = 'washington' (the rgbd-dataset folder)")
+        try:
+            scan_dataset(root, categories=data["categories"], objects=data["objects"], strict=data["strict"])
+        except (OSError, WashingtonFormatError, TypeError) as exc:
+            raise ConfigError(f"data.root: {' '.join(str(exc).split())}") from None
+    elif root is not None and Path(root).exists() and not Path(root).is_dir():
+        raise ConfigError(f"data.root: {root!r} exists and is not a folder (the turntable set is written there)")
+    fc = cfg["features"]
+    if fc["weights"] is not None:
+        from atgjax.vision import WeightsError, resolve_weights
+
+        try:
+            resolve_weights(fc["weights"], arch=fc["arch"], include_fc=False)
+        except (WeightsError, FileNotFoundError, ValueError) as exc:
+            raise ConfigError(f"features.weights: {' '.join(str(exc).split())}") from None
     return cfg
 
 

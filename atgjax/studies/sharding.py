@@ -125,6 +125,7 @@ def sharded_map(
     mesh: Mesh | None = None,
     chunk_size: int | None = None,
     on_chunk: Callable[[int, int], None] | None = None,
+    batched: bool = False,
 ) -> Any:
     """Run `fn` over the leading trial axis of `inputs`, sharded over `mesh`, and gather on the host.
 
@@ -136,6 +137,8 @@ def sharded_map(
       chunk_size: trials per jitted call (rounded up to a multiple of the device count); default all at once.
         Every chunk has the same shape, so they share one compiled executable.
       on_chunk: optional callback `on_chunk(done, total)` after each chunk (progress display).
+      batched: `fn` takes the whole chunk (leading trial axis) instead of one trial, e.g. to run optional stages
+        once per chunk on a batched predicate (`atgjax.agent.run_batch`); it must treat trials independently.
 
     Returns:
       The outputs as NumPy arrays with leading axis N (padding removed).
@@ -154,7 +157,7 @@ def sharded_map(
     replicated = NamedSharding(mesh, P())
     static_dev = None if static is None else jax.device_put(static, replicated)
 
-    run_chunk = _compiled_chunk_runner(fn, batch_sharding)
+    run_chunk = _compiled_chunk_runner(fn, batch_sharding, batched)
     outputs = []
     for start in range(0, n_total, chunk):
         host_chunk = jax.tree_util.tree_map(lambda x: x[start : start + chunk], padded)
@@ -168,13 +171,13 @@ def sharded_map(
 _RUNNERS: dict = {}
 
 
-def _compiled_chunk_runner(fn, batch_sharding):
+def _compiled_chunk_runner(fn, batch_sharding, batched: bool = False):
     """One jitted, vmapped runner per (fn, sharding), so repeated sweeps reuse the compiled executable."""
-    key = (fn, batch_sharding)
+    key = (fn, batch_sharding, batched)
     if key not in _RUNNERS:
 
         def run(batch, static_arg):
-            out = jax.vmap(fn, in_axes=(0, None))(batch, static_arg)
+            out = fn(batch, static_arg) if batched else jax.vmap(fn, in_axes=(0, None))(batch, static_arg)
             return jax.lax.with_sharding_constraint(out, batch_sharding)
 
         _RUNNERS[key] = jax.jit(run)

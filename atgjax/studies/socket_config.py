@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from atgjax.studies import grid as _grid
-from atgjax.utils.config import deep_merge
+from atgjax.utils.config import ConfigError, deep_merge
 
 
 def default_config() -> dict[str, Any]:
@@ -80,6 +80,10 @@ def default_config() -> dict[str, Any]:
             # The closed-loop a_VV (000 §III-A5: "executed multiple times with updated visual feature locations on
             # the grasped object until convergence"): at most max_iterations executions, each with a fresh
             # observation, stopping once the commanded translation is shorter than converged_m.
+            # "agent": the agent loop (atgjax.agent: observe -> Bayes filter -> planner -> a_VV / a_RP in closed
+            # form -> physics, every step); "fused": the earlier fixed-phase a_VV loop (atgjax.studies.pipeline.
+            # episode), kept as the reference the agent is compared with.
+            "loop": "agent",
             "max_iterations": 4,
             "converged_m": 0.001,
             "gain": 1.0,  # fraction of the solved correction applied per iteration
@@ -128,7 +132,9 @@ def default_config() -> dict[str, Any]:
         "run": {
             "chunk_trials": 5,  # worlds per jitted call (demonstrations are padded to it: one compile per stage)
             "progress": True,
-            "resume": True,  # keep finished trials of an interrupted run with the same config
+            # keep finished trials of an interrupted run with the same config; false refuses a folder that holds
+            # results (never deletes them): the CLI's --overwrite replaces them
+            "resume": True,
             # Demonstration pools per sweep call: null = every pool's ATGs in one call (trials x pools x
             # variants, the widest batch); k = k pools per call (bounds memory for many pools). Calls of k
             # pools compile a different program from calls of all pools, so pool 0 agrees with a single-pool
@@ -145,57 +151,61 @@ def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
     """Merge `config` over `default_config()` (unknown keys raise KeyError) and validate it.
 
     Raises:
-      KeyError: a key that the study does not know.
-      ValueError: a value out of range (named in the message).
+      UnknownKeyError (a ConfigError and a KeyError): a key that the study does not know.
+      ConfigError (a ValueError): a value of the wrong type or out of range, or a weights file that cannot be
+        used (named in the message).
     """
     cfg = deep_merge(default_config(), dict(config or {}), strict=True)
     if cfg["experiment"] != "socket_placement":
-        raise ValueError(f"experiment: expected 'socket_placement', got {cfg['experiment']!r}")
+        raise ConfigError(f"experiment: expected 'socket_placement', got {cfg['experiment']!r}")
     pool = int(cfg["demos"]["pool_size"])
     if pool <= 0:
-        raise ValueError(f"demos.pool_size: expected a positive count, got {pool}")
+        raise ConfigError(f"demos.pool_size: expected a positive count, got {pool}")
     ns = [int(n) for n in cfg["demos"]["n_demos"]]
     if not ns or any(n < 1 or n > pool for n in ns):
-        raise ValueError(f"demos.n_demos: expected counts in 1..pool_size={pool}, got {ns}")
+        raise ConfigError(f"demos.n_demos: expected counts in 1..pool_size={pool}, got {ns}")
     cfg["demos"]["n_demos"] = ns
     raw_pools = cfg["demos"]["n_pools"]
     if isinstance(raw_pools, bool) or not isinstance(raw_pools, (int, np.integer)) or int(raw_pools) < 1:
-        raise ValueError(f"demos.n_pools: expected an integer >= 1 (independent demonstration pools), got {raw_pools!r}")
+        raise ConfigError(f"demos.n_pools: expected an integer >= 1 (independent demonstration pools), got {raw_pools!r}")
     cfg["demos"]["n_pools"] = int(raw_pools)
     pair = [int(i) for i in cfg["demos"]["table2_pair"]]
     if len(pair) != 2 or pair[0] == pair[1] or any(i < 0 or i >= pool for i in pair):
-        raise ValueError(f"demos.table2_pair: expected two distinct demo indices in 0..{pool - 1}, got {pair}")
+        raise ConfigError(f"demos.table2_pair: expected two distinct demo indices in 0..{pool - 1}, got {pair}")
     mt = cfg["grid"]["max_trials"]
     if mt is not None and (isinstance(mt, bool) or not isinstance(mt, (int, np.integer)) or int(mt) < 1):
-        raise ValueError(f"grid.max_trials: expected null (every trial) or an integer >= 1, got {mt!r}")
+        raise ConfigError(f"grid.max_trials: expected null (every trial) or an integer >= 1, got {mt!r}")
     for key in ("width_px", "height_px"):
         if int(cfg["camera"][key]) < 67:
-            raise ValueError(f"camera.{key}: expected >= 67 pixels (the smallest AlexNet input), got {cfg['camera'][key]}")
+            raise ConfigError(f"camera.{key}: expected >= 67 pixels (the smallest AlexNet input), got {cfg['camera'][key]}")
     if cfg["vision"]["features"] not in ("cnn", "oracle"):
-        raise ValueError(f"vision.features: expected 'cnn' or 'oracle', got {cfg['vision']['features']!r}")
+        raise ConfigError(f"vision.features: expected 'cnn' or 'oracle', got {cfg['vision']['features']!r}")
     if cfg["vision"]["precision"] not in ("highest", "high", "default", "float32", "tensorfloat32", "bfloat16"):
-        raise ValueError(f"vision.precision: expected 'highest' or 'default', got {cfg['vision']['precision']!r}")
+        raise ConfigError(f"vision.precision: expected 'highest' or 'default', got {cfg['vision']['precision']!r}")
     if int(cfg["controller"]["max_iterations"]) < 1:
-        raise ValueError(f"controller.max_iterations: expected >= 1, got {cfg['controller']['max_iterations']}")
+        raise ConfigError(f"controller.max_iterations: expected >= 1, got {cfg['controller']['max_iterations']}")
+    if cfg["controller"]["loop"] not in ("agent", "fused"):
+        raise ConfigError(f"controller.loop: expected 'agent' or 'fused', got {cfg['controller']['loop']!r}")
     if cfg["controller"]["combine"] not in ("mean", "median", "consensus"):
-        raise ValueError(f"controller.combine: expected 'mean', 'median' or 'consensus', got {cfg['controller']['combine']!r}")
+        raise ConfigError(f"controller.combine: expected 'mean', 'median' or 'consensus', got {cfg['controller']['combine']!r}")
     if not float(cfg["controller"]["consensus_m"]) > 0:
-        raise ValueError(f"controller.consensus_m: expected > 0 metres, got {cfg['controller']['consensus_m']}")
-    search_config(cfg)  # raises ValueError naming the bad search.* key
+        raise ConfigError(f"controller.consensus_m: expected > 0 metres, got {cfg['controller']['consensus_m']}")
+    search_config(cfg)  # raises ConfigError naming the bad search.* key
+    _check_ranges(cfg)
     if cfg["vision"]["weights"]:  # a missing or unusable weights file is an input error, found before any work
         from atgjax.vision import WeightsError, resolve_weights
 
         try:
             resolve_weights(cfg["vision"]["weights"], cfg["vision"]["arch"], include_fc=False)
         except (WeightsError, FileNotFoundError) as exc:
-            raise ValueError(f"vision.weights: {exc}") from None
+            raise ConfigError(f"vision.weights: {' '.join(str(exc).split())}") from None
     if int(cfg["action"]["n_pairs"]) < 1:
-        raise ValueError(f"action.n_pairs: expected >= 1, got {cfg['action']['n_pairs']}")
+        raise ConfigError(f"action.n_pairs: expected >= 1, got {cfg['action']['n_pairs']}")
     ppc = cfg["run"]["pools_per_call"]
     if ppc is not None and (isinstance(ppc, bool) or not isinstance(ppc, (int, np.integer)) or int(ppc) < 1):
-        raise ValueError(f"run.pools_per_call: expected null (all pools in one call) or an integer >= 1, got {ppc!r}")
+        raise ConfigError(f"run.pools_per_call: expected null (all pools in one call) or an integer >= 1, got {ppc!r}")
     if int(cfg["run"]["chunk_trials"]) < 1:
-        raise ValueError(f"run.chunk_trials: expected >= 1, got {cfg['run']['chunk_trials']}")
+        raise ConfigError(f"run.chunk_trials: expected >= 1, got {cfg['run']['chunk_trials']}")
     return cfg
 
 
@@ -205,13 +215,64 @@ def search_config(cfg: dict[str, Any]):
 
     sc = dict(cfg["search"])
     if not isinstance(sc.get("enabled"), bool):
-        raise ValueError(f"search.enabled: expected true or false, got {sc.get('enabled')!r}")
+        raise ConfigError(f"search.enabled: expected true or false, got {sc.get('enabled')!r}")
     if not sc.pop("enabled"):
         return None
     try:
         return SearchConfig(**{k: (int(v) if k == "control_every" else float(v)) for k, v in sc.items()})
     except (TypeError, ValueError) as exc:
-        raise ValueError(str(exc)) from None
+        raise ConfigError(" ".join(str(exc).split())) from None
+
+
+def _check_ranges(cfg: dict[str, Any]) -> None:
+    """Ranges of the numeric keys the study uses as sizes, counts, tolerances and seeds (types are checked by the
+    strict merge against the defaults)."""
+    def need(ok: bool, key: str, expected: str) -> None:
+        if not ok:
+            section, name = key.split(".") if "." in key else (None, key)
+            value = cfg[section][name] if section else cfg[name]
+            raise ConfigError(f"{key}: expected {expected}, got {value!r}")
+
+    need(0 <= cfg["seed"] < 2 ** 31, "seed", "an integer in [0, 2**31)")
+    need(0 <= cfg["demos"]["seed"] < 2 ** 31 - cfg["demos"]["n_pools"], "demos.seed", "an integer in [0, 2**31)")
+    g = cfg["grid"]
+    for key in ("r_xy_m", "b_xy_m"):
+        need(bool(g[key]) and all(len(p) == 2 for p in g[key]), f"grid.{key}", "a non-empty list of [x, y] pairs (m)")
+    need(bool(g["r_theta_rad"]), "grid.r_theta_rad", "a non-empty list of angles (rad)")
+    for key in ("width_px", "height_px"):
+        need(cfg["camera"][key] <= 4096, f"camera.{key}", "at most 4096 pixels")
+    need(0 < cfg["camera"]["fovy_deg"] < 180, "camera.fovy_deg", "an angle in (0, 180) degrees")
+    n = cfg["vision"]["n_per_layer"]
+    need(len(n) == 3 and min(n) >= 0 and n[0] > 0, "vision.n_per_layer", "[N5 > 0, N4 >= 0, N3 >= 0]")
+    c = cfg["clusters"]
+    need(1 <= c["max_clusters"] <= 64, "clusters.max_clusters", "an integer in 1..64")
+    need(c["distance_m"] > 0, "clusters.distance_m", "> 0 metres")
+    need(c["ransac_iters"] >= 1, "clusters.ransac_iters", ">= 1")
+    need(c["ransac_threshold_m"] > 0, "clusters.ransac_threshold_m", "> 0 metres")
+    need(c["dilate_px"] >= 0, "clusters.dilate_px", ">= 0 pixels")
+    need(cfg["action"]["stability_tol_m"] > 0, "action.stability_tol_m", "> 0 metres")
+    k = cfg["controller"]
+    need(k["converged_m"] > 0, "controller.converged_m", "> 0 metres")
+    need(k["gain"] > 0, "controller.gain", "> 0")
+    need(k["move_steps"] >= 1, "controller.move_steps", ">= 1 physics steps")
+    need(k["seat_rollouts"] >= 1, "controller.seat_rollouts", ">= 1")
+    need(cfg["metric"]["seated_tol_m"] > 0, "metric.seated_tol_m", "> 0 metres")
+    r = cfg["refine"]
+    need(r["steps"] >= 0, "refine.steps", ">= 0")
+    need(r["learning_rate"] > 0, "refine.learning_rate", "> 0")
+    need(all(m >= 1 for m in r["n_demos"]), "refine.n_demos", "counts >= 1")
+    ms = r["move_steps"]
+    need(ms is None or (isinstance(ms, int) and not isinstance(ms, bool) and ms >= 1), "refine.move_steps",
+         "null (controller.move_steps) or an integer >= 1")
+
+
+def check_output_folder(cfg: dict[str, Any], out_dir) -> None:
+    """Raise `atgjax.studies.results.ResultsError` (naming --overwrite) when a run of the resolved `cfg` into
+    `out_dir` would replace finished results there (another config or code, a corrupt resume record, a CSV that
+    fails its checksum, run.resume false); changes nothing. The CLI calls it before any work."""
+    from atgjax.studies.results import check_resumable
+
+    check_resumable(out_dir, config_fingerprint(cfg), resume=bool(cfg["run"]["resume"]))
 
 
 def config_fingerprint(cfg: dict[str, Any]) -> dict[str, Any]:

@@ -107,7 +107,7 @@ def _learn_pool(cfg, demos, demo_views, variants, head_geoms, log) -> tuple[dict
     return policies, atg_info
 
 
-def _sweep_calls(sim, pools, jobs, pools_per_call) -> list[tuple[list[int], Any]]:
+def _sweep_calls(sim, pools, jobs, pools_per_call, loop: str = "agent") -> list[tuple[list[int], Any]]:
     """Group the jobs (pool, variant key, csv variant, n) into sweep calls of `pools_per_call` pools each
     (None: every pool in one call). Every call gets the same ATG count (the widest group; narrower ones are
     padded with repeats of their last ATG, whose output columns are never read), so all calls share one
@@ -126,7 +126,8 @@ def _sweep_calls(sim, pools, jobs, pools_per_call) -> list[tuple[list[int], Any]
             idle = learned[0].replace(valid=jnp.zeros_like(learned[0].valid),
                                       seat_offset=jnp.zeros_like(learned[0].seat_offset))
             pols = [idle] * len(pols)
-        calls.append((js, sim.episode_static(pols + [pols[-1]] * (width - len(pols)))))
+        padded = pols + [pols[-1]] * (width - len(pols))
+        calls.append((js, sim.agent_static(padded) if loop == "agent" else sim.episode_static(padded)))
     return calls
 
 
@@ -212,7 +213,8 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
     # finished chunks are stored (resume).
     t = time.perf_counter()
     jobs = [(p, key, csv_v, len(idx)) for p, pool in enumerate(pools) for key, (csv_v, idx) in pool["variants"].items()]
-    calls = _sweep_calls(sim, pools, jobs, cfg["run"]["pools_per_call"])
+    loop = cfg["controller"]["loop"]
+    calls = _sweep_calls(sim, pools, jobs, cfg["run"]["pools_per_call"], loop)
     n_chunks = -(-len(trials) // chunk)
     done_trials = 0
     for ci in range(n_chunks):
@@ -226,7 +228,8 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
             if not todo:
                 continue
             worlds = sim.make(_pad(full_grid[sel_trials], chunk)) if worlds is None else worlds
-            out = sim.sweep(worlds, static, chunk)  # (chunk, ATGs of this call, padded ATG columns never read)
+            # (chunk, ATGs of this call, padded ATG columns never read)
+            out = sim.agent_sweep(worlds, static, chunk) if loop == "agent" else sim.sweep(worlds, static, chunk)
             for col, a in todo:
                 p, _, csv_v, n = jobs[a]
                 search = {k: out[k][:m, col] for k in ("search_needed", "search_found") if k in out}
@@ -330,10 +333,14 @@ SIMPLIFICATIONS = [
     "The a_VV goal uses the learned (tool, target) feature pairs; the hand translation minimising phi_V is solved "
     "in closed form for features moving rigidly with the hand, then executed by MuJoCo/MJX physics.",
     "The ATG (tool, target, interaction aspects, the paired a_VV edges, the a_RP seating edge) is built by "
-    "atgjax.learn.build_atg; the a_VV edge is selected on the host by atgjax.graph.shortest_path (tool node -> "
-    "interaction node with both source nodes observed). Tool and target clusters are identified on device by a "
-    "joint MAP assignment (distinct clusters, uniform prior) of the aspect likelihood against the demonstrations' "
-    "tool/target aspects; the jitted plan_step is not used (one a_VV edge: planning is the executability check).",
+    "atgjax.learn.build_atg; its a_VV edge is selected on the host by atgjax.graph.shortest_path. Each trial runs "
+    "on the agent loop (atgjax.agent, controller.loop = agent): at every step it observes, updates a Bayes filter "
+    "per cluster over the task's aspect nodes (tool, target, interaction, seated; the memory holds the "
+    "demonstrations' tool and target aspects, the interaction and seated nodes are reached by the filter's "
+    "prediction with the executed action), takes the joint MAP with distinct nodes for the two clusters, and "
+    "plans with atgjax.graph.planner.plan_from_maps (the a_VV is usable only while both its tool and target "
+    "nodes are observed); the background nodes of the built ATG are not in the task (no aspect of theirs is "
+    "memorised). controller.loop = fused runs the earlier fixed-phase loop with a per-iteration joint MAP.",
     "Features are conv5-only (8 per cluster) because the untrained embedded weights give conv4/conv3 tuple ids "
     "that do not repeat across scenes; a distilled a_VV keeps only pairs whose tuples are seen in every "
     "demonstration, so more demonstrations can leave fewer pairs.",

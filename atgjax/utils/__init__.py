@@ -1,7 +1,7 @@
 """Shared helpers: atomic file writes and checksums, input checks, configs, progress display."""
 
 from atgjax.utils.checks import check_array, check_positive
-from atgjax.utils.config import apply_overrides, load_config, parse_overrides
+from atgjax.utils.config import ConfigError, UnknownKeyError, apply_overrides, load_config, parse_overrides
 from atgjax.utils.io import (
     atomic_write_bytes,
     atomic_write_json,
@@ -13,6 +13,8 @@ from atgjax.utils.io import (
 from atgjax.utils.progress import progress
 
 __all__ = [
+    "ConfigError",
+    "UnknownKeyError",
     "apply_overrides",
     "atomic_savez",
     "atomic_write_bytes",

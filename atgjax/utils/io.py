@@ -10,6 +10,7 @@ import hashlib
 import io
 import json
 import os
+import stat
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -18,18 +19,25 @@ import numpy as np
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write `data` to `path` atomically: a temp file in the same folder, fsync, then rename.
+    """Write `data` to `path` atomically: a temp file in the same folder, fsync, rename, fsync of the folder.
+
+    A reader (or a crash, a kill -9 at any moment) sees either the previous file or the new one, never a part.
+    The file gets the mode a plain `open(path, "wb")` would give it: an existing file's own mode, else 0666 less
+    the umask (not the 0600 of the temp file). A failed write removes its temp file; a killed one may leave a
+    hidden `.<name>.*.tmp` beside the file, which nothing reads.
 
     Returns:
       The final path.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        mode = stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        mode = 0o666 & ~_umask()
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        # mkstemp creates the file 0600; give it the mode a plain open() would (0666 less the umask), so results
-        # shared with others stay readable
-        os.fchmod(fd, 0o666 & ~_umask())
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -41,18 +49,43 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
         except FileNotFoundError:
             pass
         raise
+    _fsync_dir(path.parent)
     return path
 
 
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in `folder` durable (where the platform lets a folder be opened and synced)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def _umask() -> int:
-    mask = os.umask(0)  # reading the umask means setting it; restore at once
+    """The process umask, read without changing it where /proc says it (setting it, even for an instant, would
+    race with other threads creating files)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)  # reading the umask means setting it; restore at once
     os.umask(mask)
     return mask
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write UTF-8 `text` to `path` atomically."""
-    return atomic_write_bytes(path, text.encode("utf-8"))
+    """Write UTF-8 `text` to `path` atomically (undecodable file-name bytes in the text, which Python holds as
+    lone surrogates, are written as \\udcXX escapes rather than failing the write)."""
+    return atomic_write_bytes(path, text.encode("utf-8", "backslashreplace"))
 
 
 def _json_default(obj: Any):

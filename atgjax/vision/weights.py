@@ -28,8 +28,8 @@ import hashlib
 import json
 import logging
 import os
+import re
 import warnings
-import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -60,7 +60,28 @@ _META_KEY = "__meta__"
 
 
 class WeightsError(ValueError):
-    """A weights file cannot be used (unreadable, wrong keys or shapes, checksum mismatch)."""
+    """A weights file cannot be used (unreadable, wrong keys or shapes, checksum mismatch); the message names the
+    file and says what is wrong, on one line."""
+
+
+class WeightsFileNotFoundError(WeightsError, FileNotFoundError):
+    """The weights path names no file (missing, or a folder); also a FileNotFoundError."""
+
+
+def _one_line(exc: BaseException, limit: int = 300) -> str:
+    """`Type: message` of a library's exception on one line (whitespace collapsed, at most `limit` characters).
+
+    PyTorch's weights_only refusals are long multi-line texts that suggest loading with weights_only=False;
+    only the reason (after "WeightsUnpickler error:") is kept.
+    """
+    text = str(exc)
+    if "WeightsUnpickler error:" in text:
+        text = text.split("WeightsUnpickler error:", 1)[1]
+        text = re.split(r"Please use `torch\.serialization|Check the documentation", text)[0]
+    text = re.sub(r"\x1b\[[0-9;]*m", "", " ".join(text.split()))
+    if len(text) > limit:
+        text = text[: limit - 3] + "..."
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def params_sha256(params: Mapping) -> str:
@@ -113,20 +134,25 @@ def _to_float32(where: str, key: str, arr) -> np.ndarray:
     arr = np.asarray(arr)
     if arr.dtype.kind != "f":
         raise WeightsError(f"{where}: tensor {key!r} has dtype {arr.dtype}, expected floating point")
-    arr = arr.astype(np.float32)
+    with np.errstate(over="ignore", invalid="ignore"):  # float64 beyond float32's range becomes inf: refused below
+        arr = arr.astype(np.float32)
     if not np.all(np.isfinite(arr)):
-        raise WeightsError(f"{where}: tensor {key!r} has NaN or inf values")
+        raise WeightsError(f"{where}: tensor {key!r} has NaN or inf values (or values beyond float32's range)")
     return arr
 
 
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
     try:
-        with np.load(path, allow_pickle=False) as f:
+        f = np.load(path, allow_pickle=False)
+    except Exception as e:  # BadZipFile, ValueError (pickled data refused), OSError, EOFError, ...
+        raise WeightsError(f"{path}: cannot read as .npz (truncated or corrupt?): {_one_line(e)}") from None
+    if not isinstance(f, np.lib.npyio.NpzFile):  # a bare .npy array saved under an .npz name
+        raise WeightsError(f"{path}: is a single .npy array, not an .npz archive of named tensors")
+    try:
+        with f:
             return {k: np.array(f[k]) for k in f.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as e:
-        raise WeightsError(f"{path}: cannot read as .npz (truncated or corrupt?): {type(e).__name__}: {e}") from None
-    except Exception as e:  # zlib.error and friends from a damaged member
-        raise WeightsError(f"{path}: cannot read as .npz: {type(e).__name__}: {e}") from None
+    except Exception as e:  # BadZipFile (CRC), zlib.error, MemoryError (a header claiming a huge shape), ...
+        raise WeightsError(f"{path}: cannot read as .npz (truncated or corrupt?): {_one_line(e)}") from None
 
 
 def _read_safetensors(path: Path) -> tuple[dict[str, np.ndarray], dict[str, str]]:
@@ -137,8 +163,7 @@ def _read_safetensors(path: Path) -> tuple[dict[str, np.ndarray], dict[str, str]
             meta = f.metadata() or {}
             return {k: f.get_tensor(k) for k in f.keys()}, meta
     except Exception as e:  # SafetensorError, OSError, ...
-        raise WeightsError(f"{path}: cannot read as .safetensors (truncated or corrupt?): {type(e).__name__}: {e}") \
-            from None
+        raise WeightsError(f"{path}: cannot read as .safetensors (truncated or corrupt?): {_one_line(e)}") from None
 
 
 def _read_pth(path: Path) -> dict[str, np.ndarray]:
@@ -152,15 +177,21 @@ def _read_pth(path: Path) -> dict[str, np.ndarray]:
             warnings.simplefilter("ignore", UserWarning)
             obj = torch.load(str(path), map_location="cpu", weights_only=True)
     except Exception as e:  # UnpicklingError for non-tensor objects, RuntimeError/EOFError for damaged files
-        raise WeightsError(f"{path}: cannot read as a PyTorch state_dict (weights_only=True): "
-                           f"{type(e).__name__}: {e}") from None
+        raise WeightsError(f"{path}: cannot read as a PyTorch state_dict with weights_only=True (not only tensors, "
+                           f"or damaged): {_one_line(e)}") from None
     if not isinstance(obj, Mapping):
         raise WeightsError(f"{path}: expected a state_dict (a mapping of names to tensors), got {type(obj).__name__}")
     out = {}
     for key, value in obj.items():
         if not isinstance(key, str) or not isinstance(value, torch.Tensor):
             raise WeightsError(f"{path}: not a state_dict: entry {key!r} is a {type(value).__name__}, not a tensor")
-        out[key] = value.detach().to(torch.float32).cpu().numpy() if value.is_floating_point() else value.numpy()
+        if value.layout != torch.strided or value.is_quantized or value.is_complex() or not value.is_floating_point():
+            raise WeightsError(f"{path}: tensor {key!r} is {value.dtype} ({value.layout}), expected a dense "
+                               f"floating-point tensor")
+        try:
+            out[key] = value.detach().to(torch.float32).cpu().numpy()
+        except Exception as e:  # meta or otherwise unreadable storage
+            raise WeightsError(f"{path}: tensor {key!r} cannot be read: {_one_line(e)}") from None
     return out
 
 
@@ -168,24 +199,72 @@ def _read_tensors(path) -> tuple[Path, dict[str, np.ndarray], dict | None]:
     """Read a file into {key: array} plus atgjax metadata (None for foreign files)."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"weights: no such file {str(path)!r}")
+        what = "is a folder, not a file" if path.is_dir() else "no such file"
+        raise WeightsFileNotFoundError(f"weights: {str(path)!r} {what}")
     suffix = path.suffix.lower()
     if suffix in (".pth", ".pt"):
         return path, _read_pth(path), None
     if suffix == ".safetensors":
         tensors, meta = _read_safetensors(path)
-        return path, tensors, (meta if meta.get("format") == FORMAT_NAME else None)
+        return path, tensors, (_check_meta(path, meta, strings=True) if meta.get("format") == FORMAT_NAME else None)
     if suffix == ".npz":
         tensors = _read_npz(path)
         meta = None
         if _META_KEY in tensors:
             raw = tensors.pop(_META_KEY)
+            if raw.dtype != np.uint8 or raw.ndim != 1:
+                raise WeightsError(f"{path}: the {_META_KEY} entry is {raw.dtype}{list(raw.shape)}, expected 1-D "
+                                   f"uint8 (UTF-8 JSON)")
             try:
-                meta = json.loads(raw.astype(np.uint8).tobytes().decode("utf-8"))
-            except (ValueError, UnicodeDecodeError) as e:
-                raise WeightsError(f"{path}: unreadable {_META_KEY} entry: {e}") from None
+                meta = json.loads(raw.tobytes().decode("utf-8"))
+            except (ValueError, UnicodeDecodeError, RecursionError) as e:
+                raise WeightsError(f"{path}: unreadable {_META_KEY} entry: {_one_line(e)}") from None
+            meta = _check_meta(path, meta, strings=False)
         return path, tensors, meta
     raise WeightsError(f"{path}: unknown weights file type {suffix!r}; expected .npz, .safetensors, .pth or .pt")
+
+
+def _check_meta(path: Path, meta, *, strings: bool) -> dict:
+    """Validate atgjax-format metadata (`strings`: as safetensors stores it, every value a string).
+
+    Returns a copy with typed values: version int, trained bool, provenance dict (when present).
+    """
+    if not isinstance(meta, dict):
+        raise WeightsError(f"{path}: the metadata is a {type(meta).__name__}, expected a JSON object")
+    if meta.get("format") != FORMAT_NAME:
+        raise WeightsError(f"{path}: metadata format {meta.get('format')!r}, expected {FORMAT_NAME!r}")
+    meta = dict(meta)
+    version = meta.get("version")
+    if strings and isinstance(version, str) and version.isdigit() and version.isascii():
+        version = int(version)
+    if not (isinstance(version, int) and not isinstance(version, bool) and 1 <= version <= FORMAT_VERSION):
+        raise WeightsError(f"{path}: unsupported format version {meta.get('version')!r} (this atgjax reads "
+                           f"1..{FORMAT_VERSION})")
+    meta["version"] = version
+    trained = meta.get("trained")
+    if strings and trained in ("true", "false"):
+        trained = trained == "true"
+    if not isinstance(trained, bool):
+        raise WeightsError(f"{path}: metadata 'trained' is {meta.get('trained')!r}, expected true or false")
+    meta["trained"] = trained
+    if meta.get("arch") not in ARCHS:
+        raise WeightsError(f"{path}: metadata arch {meta.get('arch')!r} is not one of {ARCHS}")
+    sha = meta.get("sha256")
+    if not (isinstance(sha, str) and len(sha) == 64):
+        raise WeightsError(f"{path}: metadata sha256 {sha!r} is not a hex SHA-256")
+    if "provenance" in meta:
+        prov = meta["provenance"]
+        if strings and isinstance(prov, str):
+            try:
+                prov = json.loads(prov)
+            except (ValueError, RecursionError) as e:
+                raise WeightsError(f"{path}: unreadable provenance metadata: {_one_line(e)}") from None
+        if not isinstance(prov, dict):
+            raise WeightsError(f"{path}: provenance metadata is a {type(prov).__name__}, expected a JSON object")
+        meta["provenance"] = prov
+    if not isinstance(meta.get("note", ""), str):
+        raise WeightsError(f"{path}: metadata note is a {type(meta['note']).__name__}, expected text")
+    return meta
 
 
 def _from_foreign(path: Path, tensors: dict[str, np.ndarray], names: Mapping[str, str], arch: str) -> dict:
@@ -231,7 +310,7 @@ def load_torchvision_alexnet(path) -> dict:
       The parameter dict (float32, HWIO convs, (in, out) fc) for arch "torchvision".
 
     Raises:
-      FileNotFoundError: no such file.
+      WeightsFileNotFoundError (a WeightsError and a FileNotFoundError): no such file, or a folder.
       WeightsError (ValueError): unreadable/truncated file, a pickle that is not a state_dict, unknown or
         missing keys, wrong shapes.
     """
@@ -248,7 +327,7 @@ def load_caffenet(path) -> dict:
     `fc6.weight` (4096, 9216) ... `fc8.bias`. conv1 filters act on BGR input (Caffe's channel order).
 
     Raises:
-      FileNotFoundError, WeightsError (ValueError): as `load_torchvision_alexnet`.
+      WeightsError (ValueError; WeightsFileNotFoundError for a missing file): as `load_torchvision_alexnet`.
     """
     path, tensors, meta = _read_tensors(path)
     if meta is not None:
@@ -305,29 +384,12 @@ def load_params(path) -> tuple[dict, dict]:
       (a dict) where the file has one.
 
     Raises:
-      FileNotFoundError, WeightsError (ValueError).
+      WeightsError (ValueError; WeightsFileNotFoundError, also a FileNotFoundError, for a missing file).
     """
     path, tensors, meta = _read_tensors(path)
     if meta is None:
         raise WeightsError(f"{path}: not an atgjax-format weights file (no {FORMAT_NAME!r} metadata)")
-    if isinstance(meta.get("trained"), str):
-        meta["trained"] = meta["trained"] == "true"
-    if isinstance(meta.get("provenance"), str):  # safetensors metadata holds strings only
-        try:
-            meta["provenance"] = json.loads(meta["provenance"])
-        except ValueError as e:
-            raise WeightsError(f"{path}: unreadable provenance metadata: {e}") from None
-    try:
-        version = int(meta.get("version", -1))
-    except (TypeError, ValueError):
-        version = -1
-    if not 1 <= version <= FORMAT_VERSION:
-        raise WeightsError(f"{path}: unsupported format version {meta.get('version')!r} (this atgjax reads "
-                           f"1..{FORMAT_VERSION})")
-    meta["version"] = version
-    arch = meta.get("arch")
-    if arch not in ARCHS:
-        raise WeightsError(f"{path}: metadata arch {arch!r} is not one of {ARCHS}")
+    arch = meta["arch"]  # format, version, arch, trained, sha256 and provenance checked by _check_meta
     params: dict = {}
     for key, arr in tensors.items():
         layer, sep, name = key.partition("/")
@@ -414,11 +476,14 @@ def resolve_weights(path=None, arch: str = "caffenet", *, include_fc: bool = Tru
       files are reported as trained, atgjax files as recorded in their metadata.
 
     Raises:
-      FileNotFoundError: the path (or `$ATGJAX_WEIGHTS`) names neither a file nor a weights name, or a named
-        weights file is missing from the package.
+      WeightsFileNotFoundError (a WeightsError and a FileNotFoundError): the path (or `$ATGJAX_WEIGHTS`) names
+        neither a file nor a weights name (or names a folder), or a named weights file is missing from the package.
       WeightsError (ValueError): the file is unusable (see the loaders).
     """
     arch_spec(arch)
+    if path is not None and not isinstance(path, (str, os.PathLike)):
+        raise WeightsError(f"weights: expected a file path or one of the names {sorted(WEIGHTS_NAMES)}, got "
+                           f"{type(path).__name__} {path!r}"[:300])
     chosen, origin = (path, "argument") if path else (os.environ.get(ENV_VAR) or None, ENV_VAR)
     if not chosen:
         chosen, origin = DEFAULT_WEIGHTS, "default"
@@ -428,7 +493,8 @@ def resolve_weights(path=None, arch: str = "caffenet", *, include_fc: bool = Tru
     if name is not None:
         bundled = weights_file(name)
         if not bundled.is_file():
-            raise FileNotFoundError(f"weights ({origin}): the bundled file of {name!r} is missing: {str(bundled)!r}")
+            raise WeightsFileNotFoundError(f"weights ({origin}): the bundled file of {name!r} is missing: "
+                                           f"{str(bundled)!r}")
         params, identity = _load_any(bundled, arch)
         identity.update(origin=origin, name=name)
         if not include_fc:
@@ -437,8 +503,9 @@ def resolve_weights(path=None, arch: str = "caffenet", *, include_fc: bool = Tru
                  "UNTRAINED", identity["sha256"][:12])
         return params, identity
     if not Path(chosen).is_file():
-        raise FileNotFoundError(f"weights ({origin}): no such file {str(chosen)!r} (nor one of the weights names "
-                                f"{sorted(WEIGHTS_NAMES)})")
+        what = "is a folder, not a weights file" if Path(chosen).is_dir() else "no such file"
+        raise WeightsFileNotFoundError(f"weights ({origin}): {str(chosen)!r} {what} (nor one of the weights names "
+                                       f"{sorted(WEIGHTS_NAMES)})")
     params, identity = _load_any(Path(chosen), arch)
     identity["origin"] = origin
     if not include_fc:
