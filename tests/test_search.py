@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from atgjax.actions.search import DONE, SearchConfig, spiral_offsets
-from atgjax.studies.pipeline import closed_loop, combine_pair_moves
+from atgjax.actions.translation import combine_pair_moves
+from atgjax.studies.pipeline import closed_loop
 
 
 def test_spiral_starts_at_the_centre_covers_the_disc_and_keeps_its_spacing():

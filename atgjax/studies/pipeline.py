@@ -35,6 +35,7 @@ from flax import struct
 
 from atgjax.actions.potentials import goals_from_features, match_features
 from atgjax.actions.search import SearchConfig, SpiralSearch
+from atgjax.actions.translation import combine_pair_moves
 from atgjax.actions.types import KIND_RP, KIND_VV
 from atgjax.aspects import AspectBank, log_likelihood
 from atgjax.sim.rollout import rollout
@@ -90,40 +91,6 @@ def assign_clusters(obs, policy: VVPolicy):
     tool_c, target_c = flat // c, flat % c
     ok = jnp.isfinite(pair.reshape(-1)[flat])
     return tool_c.astype(jnp.int32), target_c.astype(jnp.int32), ok
-
-
-def combine_pair_moves(moves, use, combine: str = "mean", consensus_m: float = 0.005):
-    """The hand translation from the per-pair translations g_m − v_m of an a_VV (φ_V's minimiser over t).
-
-    Args:
-      moves: (M, 3) per-pair translations, world, metres; use: (M,) bool pairs found in this observation.
-      combine: "mean" (the least-squares minimiser of φ_V = Σ_m |v_m + t − g_m|², 000 §III-A5), "median"
-        (coordinate-wise median of the used pairs) or "consensus" (the largest set of pairs that agree within
-        `consensus_m` of one of them, then their mean: a pair whose feature was re-found on another part of the
-        object disagrees with the rest and is dropped; ties go to the lowest pair index).
-
-    Returns:
-      (3,) translation (0 when no pair is used), () int32 pairs that took part.
-    """
-    w = use.astype(jnp.float32)
-    if combine == "mean":
-        keep = use
-    elif combine == "median":
-        vals = jnp.where(use[:, None], moves, jnp.nan)
-        med = jnp.nanmedian(vals, axis=0)
-        n = jnp.sum(w)
-        return jnp.where(n > 0, jnp.nan_to_num(med), 0.0), n.astype(jnp.int32)
-    elif combine == "consensus":
-        dist = jnp.linalg.norm(moves[:, None, :] - moves[None, :, :], axis=-1)  # (M, M)
-        agree = (dist <= consensus_m) & use[:, None] & use[None, :]
-        support = jnp.sum(agree, axis=1)
-        best = jnp.argmax(support)
-        keep = agree[best]
-    else:
-        raise ValueError(f"combine: expected 'mean', 'median' or 'consensus', got {combine!r}")
-    wk = keep.astype(jnp.float32)
-    n = jnp.sum(wk)
-    return jnp.sum(moves * wk[:, None], axis=0) / jnp.maximum(n, 1.0), n.astype(jnp.int32)
 
 
 def vv_command(obs, policy: VVPolicy, offsets=None, combine: str = "mean", consensus_m: float = 0.005):
