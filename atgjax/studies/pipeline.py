@@ -699,7 +699,7 @@ def agent_trials(worlds, st: AgentStatic, ae: AgentEpisode) -> dict:
         return jnp.take_along_axis(x, idx, axis=0)[0]
 
     err = jnp.where(seated, pick(info["probe"]), jax.vmap(probe)(out_w))
-    target = out_w.data.site_xpos[:, ae.bolt_site] - jnp.asarray([0.0, 0.0, ae.seated_drop_m], jnp.float32)
+    target = out_w.data.site_xpos[:, ae.bolt_site] - jnp.asarray([[0.0, 0.0, ae.seated_drop_m]], jnp.float32)
     seated_err = jnp.linalg.norm(out_w.data.site_xpos[:, ae.socket_site] - target, axis=-1)
     out = {"socket_error_m": err, "seated_error_m": seated_err, "success": seated_err <= lc.seated_tol_m,
            "iterations": jnp.sum(kind == KIND_VV, axis=0).astype(jnp.int32), "edge_ok": info["vv_ok"][0],
