@@ -17,6 +17,10 @@ out=${OUT:-results/gpu}; run=results/train_gpu; rep=results/rep_gpu
 mkdir -p "$out" "$run" "$rep"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$rep/nvidia-smi.txt"
 left() { echo $(( budget - ($(date +%s) - t_start) )); }
+pack() {  # what a kill at the call's limit still leaves in $OUT
+  [ -f "$run/weights.npz" ] && cp "$run/weights.npz" "$out/weights.npz"
+  tar czf "$out/small.tgz" "$run"/*.log "$run"/train_log.json "$run"/loss.png "$rep" 2>/dev/null
+}
 
 echo "=== train (max_minutes=$mins) ==="
 t0=$(date +%s)
@@ -24,9 +28,10 @@ python3 -m atgjax.cli train configs/train_view_consistent.yaml --out "$run" \
   --set run.max_minutes="$mins" --set run.log_every=25 > "$run/train_$(date +%H%M%S).log" 2>&1
 echo "train rc=$? wall=$(( $(date +%s) - t0 ))s"
 tail -n 4 "$run"/train_*.log | grep -v '^$' | tail -n 6
+pack
 
 if [ -f "$run/weights.npz" ]; then
-  for sc in socket drill procedural; do
+  for sc in ${REP_SCENES:-procedural socket drill}; do
     l=$(left)
     if [ "$l" -lt 70 ]; then echo "skip repeatability $sc: ${l}s left"; continue; fi
     echo "=== repeatability $sc (${l}s left) ==="
@@ -34,13 +39,13 @@ if [ -f "$run/weights.npz" ]; then
     timeout $(( l - 35 )) python3 -m benchmarks.bench_repeatability --weights "$run/weights.npz" --scenes "$sc" \
       --socket-sizes 99,227 --n-seeds "${REP_SEEDS:-8}" --localize guided --json "$rep/rep_$sc.json" \
       > "$rep/rep_$sc.log" 2>&1
-    echo "rc=$? wall=$(( $(date +%s) - t0 ))s"
+    echo "rc=$? wall=$(( $(date +%s) - t0 ))s"; grep -iE "error|Traceback" "$rep/rep_$sc.log" | tail -2
+    pack
   done
 fi
 
 # pack: weights (9 MiB), the small files, and the checkpoint (split) so a later call can resume
-[ -f "$run/weights.npz" ] && cp "$run/weights.npz" "$out/weights.npz"
-tar czf "$out/small.tgz" "$run"/*.log "$run"/train_log.json "$run"/loss.png "$rep" 2>/dev/null
+pack
 step=$(python3 -c "import json;print(json.load(open('$run/train_log.json'))['records'][-1]['step'])" 2>/dev/null)
 echo "step=$step"
 if [ "${step:-0}" != "4000" ] && ls "$run"/checkpoint* >/dev/null 2>&1; then
