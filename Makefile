@@ -43,9 +43,12 @@ QUICK ?= --quick
 bench: setup-dev
 	$(BIN)/atgjax bench $(NAME) $(QUICK)
 
-# The test suite (what CI runs).
+# The test suite (what CI runs): 2 pytest-xdist workers (the suite is compile-bound and one process keeps about
+# one of the 2 CI cores busy), each test file whole on one worker (its module fixtures built once), the files in
+# tests/conftest.py's longest-first order; prints the 20 slowest tests. TEST_WORKERS=0 runs it in one process.
+TEST_WORKERS ?= 2
 test: setup-dev
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=20 $(if $(filter-out 0,$(TEST_WORKERS)),-n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder)
 
 # The CLI's compile cache (~/.cache/atgjax/jax, or $$ATGJAX_JAX_CACHE) is shared across checkouts: not removed here.
 clean:

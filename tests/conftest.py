@@ -71,6 +71,21 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 
 DATA_DIR = Path(__file__).parent / "data"
 
+# Test files in decreasing cold-cache run time (2-core CPU, docs/benchmarks.md "Test suite time"), run first. Under
+# pytest-xdist (`make test`: 2 workers, `--dist loadfile`) each file runs whole on one worker, so a long file
+# collected late would run alone at the end; the rest keep pytest's order. Tests do not depend on the order.
+LONGEST_FIRST = (
+    "test_socket_placement.py", "test_search.py", "test_sim_rollout_record.py", "test_rollout.py", "test_train.py",
+    "test_refine.py", "test_hierarchical.py", "test_likelihood_aspect_order.py", "test_repeatability.py",
+    "test_guided_windows.py", "test_pose_estimation.py", "test_controllers.py", "test_plan_tables.py",
+    "test_learn_demonstrators.py", "test_agent.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's own order is kept
+
 
 @pytest.fixture(scope="session")
 def data_dir() -> Path:

@@ -257,7 +257,7 @@ def test_default_location_frames_are_the_papers_shoulders_and_palms():
     """Paper 001 §III-B measures l against the shoulders and palms; the names must be robot frames we sense."""
     from atgjax.aspects import DEFAULT_LOCATION_FRAMES
     from atgjax.sim.sensors import FRAME_INDEX
-    from atgjax.studies.pipeline import LOCATION_FRAMES
+    from atgjax.perception import LOCATION_FRAMES
 
     assert sorted(DEFAULT_LOCATION_FRAMES) == sorted(["left_palm", "right_palm", "left_shoulder", "right_shoulder"])
     assert all(name in FRAME_INDEX for name in DEFAULT_LOCATION_FRAMES)

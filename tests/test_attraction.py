@@ -49,6 +49,7 @@ def test_start_worlds_place_the_palm_and_carry_the_welded_ratchet(scene):
         attraction.frame_attraction_rollout(model, GOAL, N_STEPS, site="left_palm", mjx_model=mjx_model)
 
 
+@pytest.mark.slow
 def test_region_of_attraction_accepts_recoverable_radii_and_rejects_unreachable_ones(scene):
     model, mjx_model = scene
     rollout = attraction.frame_attraction_rollout(model, GOAL, N_STEPS, control_every=CONTROL_EVERY, record_every=1,

@@ -145,6 +145,7 @@ def _palm_pose(model, q):
     return d.site_xpos[palm].copy(), d.site_xmat[palm].reshape(3, 3).copy()
 
 
+@pytest.mark.slow
 def test_palm_orientation_goal_is_reached_and_masked_by_default(scene):
     model, mjx_model = scene
     start_pos, start_rot = _palm_pose(model, model.qpos0)

@@ -51,6 +51,7 @@ def _image(size, seed=0):
     return np.clip(rgb, 0, 1).astype(np.float32), mask
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arch,size", [("caffenet", 99), ("torchvision", 67)])
 def test_guided_windows_equal_whole_image_guided_grad(arch, size):
     params = init_params(jax.random.key(1), arch, include_fc=False)
@@ -112,6 +113,7 @@ def test_guided_windows_equal_whole_image_guided_grad(arch, size):
                     np.testing.assert_allclose(np.asarray(uv[i]), expect, atol=1e-3)
 
 
+@pytest.mark.slow
 def test_windows_path_equals_crops_path():
     size = 67
     params = init_params(jax.random.key(2), "caffenet", include_fc=False)

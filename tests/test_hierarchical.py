@@ -145,6 +145,7 @@ def test_layer_masks_hand_worked():
     np.testing.assert_allclose(np.asarray(out["conv3"])[1, 0], 2.5 / 16, atol=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arch,size,n_per_layer", [("caffenet", 99, (2, 2, 2)), ("torchvision", 67, (3, 2, 0))])
 def test_matches_slow_reference(arch, size, n_per_layer):
     params = init_params(jax.random.key(1), arch, include_fc=False)
@@ -160,6 +161,7 @@ def test_matches_slow_reference(arch, size, n_per_layer):
     np.testing.assert_allclose(np.asarray(hf.xyz), np.array([r[4] for r in ref]), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_crop_equals_whole_grid_vmap_and_features_on_boxes(caffenet):
     # 131 px: level-3 units back-propagate through a 99-px image window, level 4 through 131 of 131.
     size = 131

@@ -68,6 +68,7 @@ def test_euler_xyz_inverts_the_hinge_order():
         np.testing.assert_allclose(rx(a2) @ ry(b2) @ rz(c2), rot, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_ratchet_demo_keyframes_steps_and_physics(ratchet):
     _, demos, views = ratchet
     assert len(demos) == 2 and views.shape == (2, 4, SIZE, SIZE)
@@ -166,6 +167,7 @@ def test_distilled_ratchet_rv_references_ratchet_features(ratchet):
     assert grasp[2] < -0.03 and lift[2] > 0.06
 
 
+@pytest.mark.slow
 def test_drill_demo_grasps_with_the_left_hand(drill):
     demos, views = drill
     (demo,) = demos

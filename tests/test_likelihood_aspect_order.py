@@ -229,6 +229,7 @@ def test_flat_match_equals_brute_force():
             assert idx[j, s] == (hit[0] if hit.size else -1), (j, s)
 
 
+@pytest.mark.slow
 def test_flat_check_grads_through_compaction():
     # the observation shares 3 tuples with each slot: the b = 4 branch, gradients w.r.t. xyz, beta, c_q
     rng = np.random.default_rng(22)

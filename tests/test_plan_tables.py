@@ -201,6 +201,7 @@ def _obs(loglik, n_feat=4, n_frames=2):
                          frame_quat=jnp.tile(jnp.array([1.0, 0, 0, 0]), (n_frames, 1)))
 
 
+@pytest.mark.slow
 def test_fused_plan_step_equals_scatter_planner_and_does_not_recompile():
     g = vv_multigraph(3, n=20, m=40)
     base = g.freeze(24, 64, equiv_capacity=4)

@@ -139,6 +139,7 @@ def quick_runs(tmp_path_factory):
     return (s1, out1), (s2, out2)
 
 
+@pytest.mark.slow
 def test_quick_config_end_to_end(quick_runs):
     (s, out), _ = quick_runs
     for name in ("results.csv", "summary.json", "methods.png", "matches.png"):
@@ -172,6 +173,7 @@ def test_quick_config_end_to_end(quick_runs):
         assert err == pytest.approx(float(protocol.angular_error_deg(est, true)), abs=2e-3)
 
 
+@pytest.mark.slow
 def test_same_seed_same_result(quick_runs):
     (s1, out1), (s2, out2) = quick_runs
     assert (out1 / "results.csv").read_text() == (out2 / "results.csv").read_text()
@@ -189,6 +191,7 @@ def test_bad_config_keys():
         run_from_config({"protocol": {"memory": "nearest"}}, "/tmp/unused")
 
 
+@pytest.mark.slow
 def test_notebook_runs_at_toy_size(quick_runs, tmp_path, monkeypatch):
     nbformat = pytest.importorskip("nbformat")
     nbclient = pytest.importorskip("nbclient")

@@ -80,6 +80,7 @@ def setting():
     return types.SimpleNamespace(theta=theta, loss_grad=loss_grad, tip=tip, targets=np.asarray(targets))
 
 
+@pytest.mark.slow
 def test_gradient_through_the_simulation_matches_central_differences(setting):
     theta = setting.theta
     loss, grad, (delta, tips, ok) = setting.loss_grad(theta)
@@ -89,19 +90,27 @@ def test_gradient_through_the_simulation_matches_central_differences(setting):
     moved = np.asarray(tips) - setting.tip
     assert np.all(np.linalg.norm(moved, axis=1) > 0.5 * np.linalg.norm(np.asarray(delta), axis=1))
     np.testing.assert_allclose(loss, np.mean(np.sum((np.asarray(tips) - setting.targets) ** 2, axis=1)), rtol=1e-5)
-    # Central differences on every component of θ (M = 3 pairs x 3): h = 1 mm moves the command by h / M.
-    h = 1e-3
-    fd = np.zeros_like(grad)
-    for i in np.ndindex(grad.shape):
-        e = np.zeros(grad.shape, np.float32)
-        e[i] = h
-        fd[i] = (setting.loss_grad(theta + e)[0] - setting.loss_grad(theta - e)[0]) / (2 * h)
-    assert np.linalg.norm(grad) > 1e-3  # θ is ~1 cm off: a gradient of order 2 * 1 cm / M
-    assert np.linalg.norm(fd - grad) <= 0.02 * np.linalg.norm(grad), (grad, fd)  # measured ~1e-4
     # Every pair is found in every world, so θ acts only through mean_m θ_m: one gradient row per pair, all equal.
     np.testing.assert_allclose(grad, np.broadcast_to(grad.mean(axis=0), grad.shape), rtol=1e-4, atol=1e-9)
+    assert np.linalg.norm(grad) > 1e-3  # θ is ~1 cm off: a gradient of order 2 * 1 cm / M
+    # Central differences (h = 1 mm moves the command by h / M, M = 3 pairs): with the rows equal, the gradient is
+    # the 3 components of one row, each checked along its own axis (pair 0), plus one seeded direction mixing all
+    # 9 components (every pair and axis at once), which checks the equal-rows structure against the simulation
+    # itself: 4 directions (8 loss evaluations) instead of all 9 (18).
+    h = 1e-3
+    directions = [np.zeros(grad.shape, np.float32) for _ in range(3)]
+    for k, e in enumerate(directions):
+        e[0, k] = 1.0
+    mixed = np.random.default_rng(0).normal(size=grad.shape).astype(np.float32)
+    directions.append(mixed / np.linalg.norm(mixed))
+    fd = np.array([(setting.loss_grad(theta + h * e)[0] - setting.loss_grad(theta - h * e)[0]) / (2 * h)
+                   for e in directions])
+    ad = np.array([np.sum(grad * e) for e in directions])  # the directional derivatives the gradient predicts
+    assert np.linalg.norm(fd[:3] - ad[:3]) <= 0.02 * np.linalg.norm(grad[0]), (ad, fd)  # measured ~1e-4
+    assert abs(fd[3] - ad[3]) <= 0.02 * np.linalg.norm(grad), (ad, fd)
 
 
+@pytest.mark.slow
 def test_padding_worlds_have_no_effect(setting):
     both, g_both, _ = setting.loss_grad(setting.theta)
     first, g_first, _ = setting.loss_grad(setting.theta, (1.0, 0.0))

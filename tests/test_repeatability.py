@@ -181,6 +181,7 @@ def test_pairs_pool_and_jit_equals_eager():
 
 # ------------------------------------------------------------------ localize="cell" in hierarchical_features
 
+@pytest.mark.slow
 def test_cell_and_peak_localisation():
     import mujoco
 

@@ -2,11 +2,14 @@
 
 import jax
 import numpy as np
+import pytest
 from mujoco import mjx
 
 from atgjax import sim
 
-N_STEPS, KEEP = 40, 10
+# Both tests roll out 2 worlds of the default scene for N_STEPS with every step recorded: that one compiled program
+# serves the dense rollout here and the full-contact reference below (one MJX compile fewer on a cold cache).
+N_STEPS, KEEP = 60, 10
 QPOS_TOL_M = 1.5e-3  # as tests/test_rollout.py: float32 MJX runs through contacts (rounding grows at contact)
 
 
@@ -15,6 +18,7 @@ def _worlds(model, mjx_model):
     return sim.make_worlds(model, pert, mjx_model=mjx_model)
 
 
+@pytest.mark.slow
 def test_sparse_records_equal_dense_records_sliced():
     model = sim.build_model("socket_placement")
     mjx_model = mjx.put_model(model)
@@ -37,6 +41,7 @@ def test_sparse_records_equal_dense_records_sliced():
     assert np.abs(np.asarray(dense.sensordata[:, -1] - dense.sensordata[:, 0])).max() > 1e-3
 
 
+@pytest.mark.slow
 def test_max_contact_points_keeps_the_socket_contacts():
     # Lower the socket onto the plate / bolt: with 12 of the 20 potential contacts kept (the deepest), the
     # trajectory matches the full-contact model: no more than 12 contacts ever penetrate at once.
@@ -46,7 +51,9 @@ def test_max_contact_points_keeps_the_socket_contacts():
     for k in (None, 12):
         model = sim.build_model("socket_placement", max_contact_points=k)
         mjx_model = mjx.put_model(model)
-        final, _, traj = sim.rollout(mjx_model, _worlds(model, mjx_model), 60, ctrl=ctrl, record_every=60)
+        # every step recorded (record_every=1): the dense program of the test above (sensors do not feed back
+        # into the dynamics, so the physics is the same as recording only the end state)
+        final, _, traj = sim.rollout(mjx_model, _worlds(model, mjx_model), N_STEPS, ctrl=ctrl)
         finals.append((model, final, traj))
     (model, full, tfull), (_, capped, tcap) = finals
     assert mjx.make_data(finals[1][0])._impl.efc_J.shape[0] == 4 * 12 + 12

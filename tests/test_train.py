@@ -40,9 +40,10 @@ def test_zero_motion_maps_every_object_cell_onto_itself():
 
 
 def test_moved_correspondences_land_on_the_same_object_point():
-    """A yawed pair: each valid correspondence's B pixel shows the same geom as A's pixel."""
-    sampler = D.PairSampler(D.PairConfig(image_size=99, part_types=(6, 3, 4), max_inplane_deg=0.0))
-    batch = sampler.sample(jax.random.PRNGKey(5), 3)
+    """A moved pair (view, in-plane turn, shift): each valid correspondence's B pixel shows the same geom as A's.
+    The sampler and batch size of test_loss_falls_when_fitting_one_batch: one compiled sampler serves both."""
+    sampler = D.PairSampler(D.PairConfig(image_size=99, part_types=(6, 3, 4)))
+    batch = sampler.sample(jax.random.PRNGKey(5), 2)
     assert np.asarray(batch.corr_valid).sum() >= 3
     assert not np.allclose(np.asarray(batch.motion), np.eye(4))
     uv = np.asarray(batch.uv_b)
@@ -50,6 +51,7 @@ def test_moved_correspondences_land_on_the_same_object_point():
         np.asarray(batch.corr_valid)], np.floor(uv[..., 0]).astype(int)[np.asarray(batch.corr_valid)]])
 
 
+@pytest.mark.slow
 def test_loss_falls_when_fitting_one_batch():
     sampler = D.PairSampler(D.PairConfig(image_size=99, part_types=(6, 3, 4)))
     batch = sampler.sample(jax.random.PRNGKey(0), 2)
@@ -73,6 +75,7 @@ def test_loss_falls_when_fitting_one_batch():
     assert losses[-1] < 0.9 * losses[0], losses
 
 
+@pytest.mark.slow
 def test_resume_gives_the_same_parameters(tmp_path):
     straight = loop.train(TINY, tmp_path / "straight", quiet=True)
     cut = loop.train({**TINY, "run": {**TINY["run"], "stop_at_step": 2}}, tmp_path / "cut", quiet=True)
