@@ -52,25 +52,28 @@ def combine_pair_moves(moves, use, combine: str = "mean", consensus_m: float = 0
     return jnp.sum(moves * wk[:, None], axis=0) / jnp.maximum(n, 1.0), n.astype(jnp.int32)
 
 
-def vv_translation(action: ActionArrays, tool, target, combine: str = "mean", consensus_m: float = 0.005):
-    """The hand translation of an a_VV from one observation of the tool's and the target's clusters.
+def pair_translation(ctrl_ids, ref_ids, ref_valid, offsets, slot_valid, tool, target, combine: str = "mean",
+                     consensus_m: float = 0.005):
+    """The hand translation of an a_VV given as arrays: tool feature m (ctrl_ids (M, 3)) should reach the mean
+    of its target features (ref_ids (M, K, 3) where ref_valid (M, K)) + offsets (M, 3); slot_valid (M,).
 
-    Args:
-      action: the a_VV's `ActionArrays` (R, K): ctrl_ids = tool features v_m, ref_ids = target features, offsets.
-      tool, target: (ids (K', 3) int32, xyz (K', 3) metres, valid (K',) bool) of the cluster holding the tool and
-        of the cluster holding the target (one frame for both, e.g. world).
-      combine, consensus_m: see `combine_pair_moves`.
-
-    Returns:
-      (translation (3,) metres, ok () bool: at least one pair was found, n_pairs () int32).
+    tool, target: (ids (K', 3) int32, xyz (K', 3) metres, valid (K',) bool) of the tool's and the target's
+    clusters (one frame for both). Returns (translation (3,), ok () bool: a pair was found, n_pairs () int32).
     """
-    v, v_found = match_features(tool[0], tool[1], tool[2], action.ctrl_ids)  # (R, 3)
-    ref, ref_found = match_features(target[0], target[1], target[2], action.ref_ids)  # (R, K, 3)
-    goal, goal_ok = goals_from_features(ref, action.offset_pos, ref_found & action.ref_valid)
-    use = v_found & goal_ok & action.slot_valid
+    v, v_found = match_features(tool[0], tool[1], tool[2], ctrl_ids)  # (M, 3)
+    ref, ref_found = match_features(target[0], target[1], target[2], ref_ids)  # (M, K, 3)
+    goal, goal_ok = goals_from_features(ref, offsets, ref_found & ref_valid)
+    use = v_found & goal_ok & slot_valid
     delta, n = combine_pair_moves(goal - v, use, combine, consensus_m)
     ok = n > 0
     return jnp.where(ok, delta, 0.0), ok, n
+
+
+def vv_translation(action: ActionArrays, tool, target, combine: str = "mean", consensus_m: float = 0.005):
+    """`pair_translation` of an a_VV's `ActionArrays` (R, K): ctrl_ids = tool features, ref_ids = target
+    features, offset_pos = offsets. Returns (translation (3,) metres, ok () bool, n_pairs () int32)."""
+    return pair_translation(action.ctrl_ids, action.ref_ids, action.ref_valid, action.offset_pos,
+                            action.slot_valid, tool, target, combine, consensus_m)
 
 
 def frame_translation(action: ActionArrays, feature_ids, feature_xyz, feature_valid, frame_pos, frame_quat):

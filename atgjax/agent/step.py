@@ -35,7 +35,7 @@ predicate (`jnp.any`): same results as vmapping `run_episode`, less physics.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Callable
 
 import jax
 import jax.numpy as jnp
@@ -121,6 +121,24 @@ def cluster_centroids(obs):
     return xyz, (n > 0) & obs.cluster_valid
 
 
+def _greedy_pairs(score):
+    """(R,) int32 one-to-one assignment of rows to columns of `score` (R, Q), best finite score first (each
+    row and column used once); -1 for rows left without a finite score."""
+    r, q = score.shape
+
+    def pick(carry, _):
+        sc, rows = carry
+        flat = jnp.argmax(sc.reshape(-1))
+        i, j = flat // q, flat % q
+        hit = jnp.isfinite(sc.reshape(-1)[flat])
+        rows = jnp.where(hit, rows.at[i].set(j), rows)
+        sc = jnp.where(hit, sc.at[i, :].set(-jnp.inf).at[:, j].set(-jnp.inf), sc)
+        return (sc, rows), None
+
+    (_, rows), _ = jax.lax.scan(pick, (score, jnp.full((r,), -1, jnp.int32)), None, length=r)
+    return rows
+
+
 def match_clusters(xyz, valid, track_xyz, track_valid):
     """(C,) int32 for each new cluster the tracked cluster it continues (its row of the carried belief), -1 new.
 
@@ -137,16 +155,7 @@ def match_clusters(xyz, valid, track_xyz, track_valid):
         use_swap = (swap < keep) & (ok[0, 1] | ok[1, 0])
         perm = jnp.where(use_swap, jnp.asarray([1, 0]), jnp.asarray([0, 1]))
     else:
-        def pick(carry, _):
-            dd, perm = carry
-            flat = jnp.argmin(dd.reshape(-1))
-            i, j = flat // c, flat % c
-            hit = jnp.isfinite(dd.reshape(-1)[flat])
-            perm = jnp.where(hit, perm.at[i].set(j), perm)
-            dd = jnp.where(hit, dd.at[i, :].set(jnp.inf).at[:, j].set(jnp.inf), dd)
-            return (dd, perm), None
-
-        (_, perm), _ = jax.lax.scan(pick, (d, jnp.full((c,), -1, jnp.int32)), None, length=c)
+        perm = _greedy_pairs(-d)
         taken = jnp.zeros((c + 1,), bool).at[jnp.where(perm >= 0, perm, c)].set(True)[:c]
         # clusters without a tracked partner keep their own slot when it is free (else start afresh)
         perm = jnp.where((perm < 0) & ~taken, jnp.arange(c), perm)
@@ -184,18 +193,7 @@ def assign_nodes(belief, cluster_valid, distinct: bool = True):
         one = jnp.where(jnp.isfinite(jnp.max(top)), one, jnp.asarray([-1, -1]))
         return jnp.where(both, jnp.stack([flat // n, flat % n]), one).astype(jnp.int32)
 
-    def pick(carry, _):
-        lp, maps = carry
-        flat = jnp.argmax(lp.reshape(-1))
-        ci, ni = flat // n, flat % n
-        ok = jnp.isfinite(lp.reshape(-1)[flat])
-        maps = jnp.where(ok, maps.at[ci].set(ni), maps)
-        lp = jnp.where(ok, lp.at[ci, :].set(-jnp.inf).at[:, ni].set(-jnp.inf), lp)
-        return (lp, maps), None
-
-    (_, maps), _ = jax.lax.scan(pick, (logp, -jnp.ones((c,), jnp.int32)), None, length=c)
-    return maps.astype(jnp.int32)
-
+    return _greedy_pairs(logp).astype(jnp.int32)
 
 
 def _edge_action(datg, edge):
@@ -357,7 +355,6 @@ def run_batch(worlds, tasks: Task, body, cfg: AgentConfig, n_steps: int, probe: 
 
     Returns: (worlds, states, info with leading (n_steps, B) axes) — equal to vmapping `run_episode`.
     """
-    b = jax.tree_util.tree_leaves(worlds)[0].shape[0]
     states = jax.vmap(lambda t: init_state(t, body.pcfg.max_clusters))(tasks)
     has_search = body.has_search
 
@@ -379,6 +376,5 @@ def run_batch(worlds, tasks: Task, body, cfg: AgentConfig, n_steps: int, probe: 
             infos = {**infos, "search": sstate}
         return (ws, ss), {**infos, **extra}
 
-    del b
     (worlds, states), infos = jax.lax.scan(body_fn, (worlds, states), None, length=int(n_steps))
     return worlds, states, infos

@@ -33,9 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from atgjax.actions.potentials import goals_from_features, match_features
 from atgjax.actions.search import SearchConfig, SpiralSearch
-from atgjax.actions.translation import combine_pair_moves
+from atgjax.actions.translation import pair_translation
 from atgjax.actions.types import KIND_RP, KIND_VV
 from atgjax.aspects import AspectBank, log_likelihood
 from atgjax.sim.rollout import rollout
@@ -108,14 +107,12 @@ def vv_command(obs, policy: VVPolicy, offsets=None, combine: str = "mean", conse
     """
     offsets = policy.offsets if offsets is None else offsets
     tool_c, target_c, ok = assign_clusters(obs, policy)
-    v, v_found = match_features(obs.feature_ids[tool_c], obs.feature_xyz[tool_c], obs.feature_valid[tool_c],
-                                policy.tool_ids)
-    tgt, t_found = match_features(obs.feature_ids[target_c], obs.feature_xyz[target_c],
-                                  obs.feature_valid[target_c], policy.target_ids)
-    goal, goal_ok = goals_from_features(tgt[:, None, :], offsets, t_found[:, None])
-    use = v_found & goal_ok & policy.valid
-    delta, n = combine_pair_moves(goal - v, use, combine, consensus_m)
-    ok = ok & (n > 0)
+    tool = (obs.feature_ids[tool_c], obs.feature_xyz[tool_c], obs.feature_valid[tool_c])
+    target = (obs.feature_ids[target_c], obs.feature_xyz[target_c], obs.feature_valid[target_c])
+    ref_ids = policy.target_ids[:, None, :]
+    delta, found, n = pair_translation(policy.tool_ids, ref_ids, jnp.ones(ref_ids.shape[:2], bool), offsets,
+                                       policy.valid, tool, target, combine, consensus_m)
+    ok = ok & found
     return jnp.where(ok, delta, 0.0), ok, n
 
 
@@ -674,7 +671,7 @@ def agent_trials(worlds, st: AgentStatic, ae: AgentEpisode) -> dict:
     """b trials (a batch of worlds) under each of the A tasks of `st`: the agent loop for every (trial, task)
     as one batch (`atgjax.agent.run_batch`), outputs (b, A): socket_error_m (at the seating a_RP, Fig. 11's
     metric; at the end if it never ran), seated_error_m, success, iterations (a_VV executions), edge_ok (the a_VV
-    could run at the first step), the search's columns, and the planner's per-step edges / MAP nodes."""
+    could run at the first step) and the search's columns."""
     from atgjax.agent import run_batch
 
     lc = ae.lcfg
@@ -702,8 +699,7 @@ def agent_trials(worlds, st: AgentStatic, ae: AgentEpisode) -> dict:
     target = out_w.data.site_xpos[:, ae.bolt_site] - jnp.asarray([[0.0, 0.0, ae.seated_drop_m]], jnp.float32)
     seated_err = jnp.linalg.norm(out_w.data.site_xpos[:, ae.socket_site] - target, axis=-1)
     out = {"socket_error_m": err, "seated_error_m": seated_err, "success": seated_err <= lc.seated_tol_m,
-           "iterations": jnp.sum(kind == KIND_VV, axis=0).astype(jnp.int32), "edge_ok": info["vv_ok"][0],
-           "agent_edges": jnp.moveaxis(info["edge"], 0, 1), "agent_maps": jnp.moveaxis(info["map_nodes"], 0, 1)}
+           "iterations": jnp.sum(kind == KIND_VV, axis=0).astype(jnp.int32), "edge_ok": info["vv_ok"][0]}
     if "search" in info:
         sst = jax.tree_util.tree_map(pick, info["search"])
         out.update({k: jnp.where(seated, v, jnp.zeros_like(v)) for k, v in search_outputs(sst).items()})
