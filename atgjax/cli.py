@@ -19,33 +19,13 @@ from pathlib import Path
 
 import atgjax
 
-# Experiment name (the `experiment:` key of a config) -> "module:function(config, out_dir) -> dict".
-EXPERIMENTS = {
-    "socket_placement": "atgjax.studies.socket_placement:run_from_config",
-    "pose_estimation": "atgjax.studies.pose_estimation:run_from_config",
-    "demo": "atgjax.studies.demo:run_from_config",
-}
-# Experiment name -> "module:function(config) -> resolved config", raising KeyError / ValueError on a bad key or
-# value; the CLI calls it before the run starts, so a bad config is reported in one line and writes nothing.
-VALIDATORS = {
-    "socket_placement": "atgjax.studies.socket_config:resolve_config",
-    "pose_estimation": "atgjax.studies.pose_estimation:resolve_config",
-}
-# Experiment name -> "module:function(resolved config, out_dir)" that raises ResultsError when the run would
-# replace finished results in out_dir (another config or code, a corrupt resume record); `--overwrite` skips it.
-OUTPUT_CHECKS = {
-    "socket_placement": "atgjax.studies.socket_config:check_output_folder",
-}
+# Studies (the `experiment:` key of a config): `atgjax.studies.registry.STUDIES` (default config, resolve, run,
+# output check per study).
 
 # Benchmark name -> file under benchmarks/ with `main(quick: bool, json_out: str | None) -> dict`.
 BENCHMARKS = ("alexnet", "features", "likelihood", "plan", "sim", "render", "sweep", "pose", "repeatability")
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-
-
-def _resolve(target: str):
-    module_name, func_name = target.split(":")
-    return getattr(importlib.import_module(module_name), func_name)
 
 
 def _cmd_version(args) -> int:
@@ -76,6 +56,7 @@ def _check_writable(out_dir: Path) -> None:
 
 
 def _cmd_run(args) -> int:
+    from atgjax.studies import registry
     from atgjax.studies.results import ResultsError, discard_results
     from atgjax.utils.config import load_config, parse_overrides, deep_merge
 
@@ -85,17 +66,18 @@ def _cmd_run(args) -> int:
     try:
         config = load_config(args.config)
         experiment = config.get("experiment")
-        if not isinstance(experiment, str) or experiment not in EXPERIMENTS:
-            known = ", ".join(sorted(EXPERIMENTS))
+        if not isinstance(experiment, str) or experiment not in registry.STUDIES:
+            known = ", ".join(sorted(registry.STUDIES))
             raise ValueError(f"{args.config}: key 'experiment' must be one of {known}; got {experiment!r}")
+        study = registry.get(experiment)
         # Not strict here: a short config (e.g. the quick one) lists only what it changes, so an override may
         # name a key the file omits; the experiment's validator checks every key against its own defaults.
         config = deep_merge(config, parse_overrides(args.set), strict=False)
-        resolved = _resolve(VALIDATORS[experiment])(config) if experiment in VALIDATORS else None
+        resolved = study.resolve(config)
         out_dir = Path(args.out) if args.out else Path("results") / experiment
         _check_writable(out_dir)
-        if experiment in OUTPUT_CHECKS and not args.overwrite and out_dir.is_dir():
-            _resolve(OUTPUT_CHECKS[experiment])(resolved, out_dir)
+        if not args.overwrite and out_dir.is_dir():
+            study.check_output(resolved, out_dir)
     except (OSError, KeyError, ValueError, TypeError) as exc:
         print(f"atgjax run: {_one_line(exc)}", file=sys.stderr)
         return 2
@@ -105,7 +87,7 @@ def _cmd_run(args) -> int:
             print(f"atgjax run: --overwrite: removed the earlier results {', '.join(p.name for p in gone)} from "
                   f"{out_dir}", file=sys.stderr)
     try:
-        summary = _resolve(EXPERIMENTS[experiment])(config, out_dir)
+        summary = study.run(config, out_dir)
     except ResultsError as exc:  # the results store refused to replace finished results
         print(f"atgjax run: {_one_line(exc)}", file=sys.stderr)
         return 2
@@ -157,7 +139,9 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    summary = _resolve(EXPERIMENTS["demo"])({"experiment": "demo"}, Path(args.out))
+    from atgjax.studies import registry
+
+    summary = registry.get("demo").run({"experiment": "demo"}, Path(args.out))
     print(f"atgjax demo: wrote {summary.get('picture')}")
     return 0
 

@@ -3,9 +3,10 @@ vmapped, sharded program vs the same per-trial program called trial by trial, on
 
     atgjax bench sweep [--quick] [--json benchmarks/results/sweep-<device>-<date>.json]
 
-Both sides run `atgjax.studies.pipeline.episode` (observe → every ATG's a_VV loop → seat) on the same worlds
-and policies; ours is `SocketSim.sweep` (vmap over trials and ATGs, `sharded_map` over devices), the
-reference `run_sequential` (one trial per jitted call). Compile is reported separately (first call). The
+Both sides run the study's trial on the agent loop (`atgjax.studies.pipeline.agent_trials`: per step observe →
+Bayes filter → `plan_from_maps` → a_VV / a_RP → MJX physics, every ATG) on the same worlds and ATGs; ours is
+`SocketSim.agent_sweep` (every trial and ATG in one program, `sharded_map` over devices), the reference the same
+function jitted for one trial and called trial by trial on the CPU. Compile is reported separately (first call). The
 sequential side times `n_sequential` trials and scales the median per-trial time to the full trial count
 (stated in the row). Demonstration recording and ATG learning are set-up, not timed.
 Quick mode: a toy size (2 trials, ATGs from 1 and 2 demonstrations, 67-px images).
@@ -68,22 +69,43 @@ def _setup(overrides, n_pools: int = 1):
     g = cfg["grid"]
     full = grid_mod.paper_grid(g["r_xy_m"], g["r_theta_rad"], g["b_xy_m"])
     trials = grid_mod.select_trials(full, g["max_trials"], seed=int(cfg["seed"]))
-    return cfg, sim, sim.episode_static(policies), full[trials]
+    return cfg, sim, sim.agent_static(policies), full[trials]
 
 
 def _stage(msg, t0):
     print(f"[sweep] {time.perf_counter() - t0:7.1f} s  {msg}", flush=True)
 
 
+def _sequential(sim):
+    """The per-trial reference: `agent_trials` for one world, jitted once, called trial by trial (`device`: where
+    the world and the ATGs are put; the program follows its arguments)."""
+    import jax
+
+    from atgjax.studies.pipeline import agent_trials_fn
+
+    fn = jax.jit(agent_trials_fn(sim.agent_episode()))
+
+    def run(worlds, static, device):
+        static = jax.device_put(static, device)
+        outs = []
+        for i in range(worlds.n_worlds):
+            w = jax.device_put(jax.tree_util.tree_map(lambda x: x[i:i + 1], worlds), device)
+            outs.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[0], jax.block_until_ready(fn(w, static))))
+        return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *outs)
+
+    return run
+
+
 def _physics_only(sim, worlds, n_atgs: int, lc):
-    """The sweep's physics alone: the same B x A worlds rolled for the same number of steps (one program)."""
+    """The sweep's physics alone: the same B x A worlds rolled for as many steps as one trial's moves, seating and
+    search take (one program)."""
     import jax
     import jax.numpy as jnp
 
     from atgjax.sim.rollout import rollout
 
     rep = jax.tree_util.tree_map(lambda x: jnp.repeat(x, n_atgs, axis=0), worlds)
-    n_steps = (int(lc.max_iterations) + int(lc.seat_rollouts)) * int(lc.move_steps)
+    n_steps = (int(lc.max_iterations) + int(lc.seat_rollouts)) * int(lc.move_steps) + int(lc.search_steps())
     fn = jax.jit(lambda w: rollout(sim.mjx_model, w, n_steps, record_every=n_steps)[0].data.qpos)
     return (lambda: _common.block(fn(rep))), n_steps, rep.n_worlds
 
@@ -91,7 +113,6 @@ def _physics_only(sim, worlds, n_atgs: int, lc):
 def main(quick: bool = False, json_out: str | None = None) -> dict:
     import jax
 
-    from atgjax.studies.pipeline import run_sequential
     from atgjax.utils.jaxsetup import enable_compilation_cache
 
     if not jax.config.jax_compilation_cache_dir:
@@ -103,16 +124,16 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
     setup_s = time.perf_counter() - t0
     _stage(f"set-up ({n_pools} demonstration pool(s) recorded, ATGs learned) {setup_s:.1f} s", t0)
     worlds = sim.make(rows)
-    n, a = len(rows), int(static.policies.valid.shape[0])
-    ec = sim.episode_config()
+    n, a = len(rows), int(jax.tree_util.tree_leaves(static.tasks)[0].shape[0])
+    run_sequential = _sequential(sim)
 
     box = {}
 
     def run_ours():
-        box["out"] = _common.block(sim.sweep(worlds, static))
+        box["out"] = _common.block(sim.agent_sweep(worlds, static))
 
     ours = _common.time_fn(run_ours, repeats=1 if quick else 3)
-    _stage(f"fused sweep: first call {ours['first_s']:.1f} s, warm {ours['median_s']:.3f} s", t0)
+    _stage(f"agent sweep: first call {ours['first_s']:.1f} s, warm {ours['median_s']:.3f} s", t0)
 
     # Physics share of the sweep: the same worlds and step count, physics alone.
     phys_fn, n_steps, n_phys = _physics_only(sim, worlds, a, sim.lcfg)
@@ -126,14 +147,14 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
     n_seq = min(n, int(os.environ.get("ATGJAX_BENCH_SEQ_TRIALS", n if quick else 6)))
     sub = jax.tree_util.tree_map(lambda x: x[:n_seq], worlds)
     t = time.perf_counter()
-    run_sequential(jax.tree_util.tree_map(lambda x: x[:1], worlds), static, ec, device=cpu)  # compile + one trial
+    run_sequential(jax.tree_util.tree_map(lambda x: x[:1], worlds), static, cpu)  # compile + one trial
     seq_first = time.perf_counter() - t
     _stage(f"CPU trial-by-trial: first call {seq_first:.1f} s", t0)
     per_trial, seq_errs = [], []
     for i in range(n_seq):
         one = jax.tree_util.tree_map(lambda x: x[i:i + 1], sub)
         t = time.perf_counter()
-        seq_one = run_sequential(one, static, ec, device=cpu)
+        seq_one = run_sequential(one, static, cpu)
         per_trial.append(time.perf_counter() - t)
         seq_errs.append(seq_one["socket_error_m"][0])
     med = statistics.median(per_trial)
@@ -156,7 +177,7 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
         pools=n_pools, trials=n, atgs=a, atgs_per_pool=a // n_pools, episodes=n * a,
         grid_trials_per_s=n / ours["median_s"])
     prow = _common.case(
-        f"physics alone, {n_phys} worlds x {n_steps} steps", n_phys, phys, "the fused sweep (all stages)",
+        f"physics alone, {n_phys} worlds x {n_steps} steps", n_phys, phys, "the agent sweep (all stages)",
         {"median_s": ours["median_s"]}, physics_share_of_sweep=share, steps_per_s=n_phys * n_steps / phys["median_s"],
         ms_per_step=1e3 * phys["median_s"] / n_steps)
     return _common.report("sweep", [row, prow], json_out, physics_share_of_sweep=share, pools=n_pools,

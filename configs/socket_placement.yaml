@@ -45,11 +45,11 @@ vision:
   features: cnn          # cnn | oracle (diagnostic: simulator object points as perfect features)
   precision: highest     # float32 convs: the GPU reproduces the CPU's feature choices
 clusters: {max_clusters: 2, distance_m: 0.03, ransac_iters: 64, ransac_threshold_m: 0.005,
-  dilate_px: 2}
+  dilate_px: 2, min_cluster_px: 20}
 action: {n_pairs: 5, stability_tol_m: 0.05}
 # closed-loop a_VV (re-observe until the move is < converged_m, at most max_iterations); pairs combined by consensus
-controller: {loop: agent, max_iterations: 4, converged_m: 0.001, gain: 1.0, move_steps: 50, seat_rollouts: 2,
-  combine: consensus, consensus_m: 0.005}
+controller: {max_iterations: 4, converged_m: 0.001, gain: 1.0, move_steps: 50, seat_rollouts: 2,
+  settle_steps: 50, combine: consensus, consensus_m: 0.005}
 # structural search of the mating a_RP: spiral + force-controlled descent + a sideways seating check (newtons, metres)
 search: {enabled: true, radius_m: 0.006, pitch_m: 0.0015, step_m: 0.001, press_n: 4.0, block_n: 3.0, drop_m: 0.005,
   wiggle_m: 0.003, wiggle_n: 4.5, control_every: 5}

@@ -34,11 +34,13 @@ class _PCfg:
 
 @dataclasses.dataclass(frozen=True)
 class PointBody:
-    """A hand that moves exactly by what it is commanded, holding a tool with three features; a fixed target."""
+    """A hand that moves by `efficiency` times what it is commanded (1: exactly), holding a tool with three
+    features; a fixed target."""
 
     pcfg: _PCfg = _PCfg()
     target_visible: bool = True
     has_search: bool = False
+    efficiency: float = 1.0
 
     def observe(self, world, k):
         tool = world["hand"][None, :] + TOOL_LOCAL
@@ -55,7 +57,7 @@ class PointBody:
                            cam_rot=jnp.eye(3))
 
     def move(self, world, delta):
-        return {"hand": world["hand"] + delta, "settled": world["settled"]}
+        return {"hand": world["hand"] + self.efficiency * delta, "settled": world["settled"]}
 
     def settle(self, world):
         return {"hand": world["hand"], "settled": world["settled"] + 1}
@@ -153,6 +155,41 @@ def test_batched_episode_equals_single_runs_and_does_not_recompile():
     for h in hands:
         fn(_world(h))
     assert fn._cache_size() == before
+
+
+def _vv_runs(efficiency, max_repeats):
+    """One episode on a hand that moves `efficiency` x its command: (a_VV executions, hand at the seating step)."""
+    task, _ = _task()
+    cfg = AgentConfig(max_repeats=max_repeats, converged_m=0.001)
+    body = PointBody(efficiency=efficiency)
+    probe = lambda w: w["hand"]  # noqa: E731
+    _, _, info = jax.jit(lambda w: run_episode(w, task, body, cfg, max_repeats + 2, probe=probe))(_world())
+    kind = np.asarray(info["kind"])
+    seat = int(np.argmax(kind == 1))  # KIND_RP: the step that completes the a_VV and seats
+    assert np.any(kind == 1)
+    return int(np.sum(kind == 2)), np.asarray(info["probe"])[seat]
+
+
+def test_closed_loop_vv_converges_where_one_execution_does_not():
+    """000 §III-A5: the a_VV runs again on fresh observations until convergence. A 60 % actuator leaves 0.4^k of
+    the 185.2 mm start error after k executions; the loop stops once the command (0.4^k x 185.2 mm) is under 1 mm:
+    0.4^5 x 185.2 = 1.90 mm is still executed, 0.4^6 x 185.2 = 0.76 mm is not, so 6 executions, 0.76 mm left."""
+    start = float(np.linalg.norm(HAND_GOAL - HAND0))
+    n1, hand1 = _vv_runs(0.6, 1)
+    assert n1 == 1
+    assert float(np.linalg.norm(hand1 - HAND_GOAL)) == pytest.approx(0.4 * start, rel=1e-4)
+    n8, hand8 = _vv_runs(0.6, 8)
+    assert n8 == 6
+    assert float(np.linalg.norm(hand8 - HAND_GOAL)) == pytest.approx(0.4 ** 6 * start, rel=1e-3)
+
+
+def test_closed_loop_vv_stops_when_the_command_grows():
+    """An actuator that overshoots 2.5x turns the error e into -1.5 e: the second command is 1.5x the first, so the
+    loop executes once and stops (a diverging servo) with 1.5 x 185.2 mm left instead of running away."""
+    start = float(np.linalg.norm(HAND_GOAL - HAND0))
+    n, hand = _vv_runs(2.5, 6)
+    assert n == 1
+    assert float(np.linalg.norm(hand - HAND_GOAL)) == pytest.approx(1.5 * start, rel=1e-4)
 
 
 def test_node_loglik_takes_the_best_slot_per_node_and_assign_nodes_is_distinct():

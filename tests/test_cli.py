@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -40,8 +41,13 @@ def test_help_lists_every_command(capsys):
     (["run", "configs/socket_placement.yaml", "--set", "novalue"], "--set: expected key=value"),
     (["run", "configs/socket_placement_quick.yaml", "--set", "camera.width_px=32"], "camera.width_px"),
     (["run", "configs/socket_placement_quick.yaml", "--set", "vision.weights=tests/no_such_weights.npz"],
-     "vision.weights"),
-    (["run", "configs/socket_placement_quick.yaml", "--set", "vision.weights=README.md"], "vision.weights"),
+     "vision.weights: weights (argument): 'tests/no_such_weights.npz' no such file"),
+    (["run", "configs/socket_placement_quick.yaml", "--set", "vision.weights=README.md"],
+     "vision.weights: README.md: unknown weights file type '.md'"),
+    (["run", "configs/socket_placement_quick.yaml", "--set", "vision.weights=configs"],
+     "vision.weights: weights (argument): 'configs' is a folder, not a weights file"),
+    (["run", "configs/pose_estimation_quick.yaml", "--set", "features.weights=tests/no_such_weights.npz"],
+     "features.weights: weights (argument): 'tests/no_such_weights.npz' no such file"),
     (["run", "configs/socket_placement.yaml", "--set", "search.press_n=-1"], "search.press_n"),
     (["run", "configs/socket_placement.yaml", "--set", "controller.combine=vote"], "controller.combine"),
     (["run", "configs/pose_estimation.yaml", "--set", "likelihood.main=zz"], "likelihood.main"),
@@ -152,15 +158,19 @@ def test_unusable_weights_file_is_one_line_exit_2(name, study, tmp_path, capsys,
     assert cli.main(["run", config, "--set", f"{key}={path}", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"atgjax run: {key}: ") and len(err.strip().splitlines()) == 1, err
+    # the file, as given (undecodable bytes of a file name written as \udcXX escapes)
+    assert str(path).encode("utf-8", "backslashreplace").decode() in err, err
     assert "Traceback" not in err and "weights_only=False" not in err
     assert not out.exists()
 
 
 @pytest.mark.parametrize("sets, expected", [
     (["data.source=washington"], "data.root: required"),
-    (["data.source=washington", "data.root=/no/such/rgbd-dataset"], "data.root: "),
-    (["data.source=washington", "data.root=README.md"], "data.root: "),
-    (["data.source=washington", "data.root=configs"], "data.root: "),  # a folder without the dataset's layout
+    (["data.source=washington", "data.root=/no/such/rgbd-dataset"],
+     "data.root: root: '/no/such/rgbd-dataset' no such folder"),
+    (["data.source=washington", "data.root=README.md"], "data.root: root: 'README.md' is a file, not a folder"),
+    # a folder without the dataset's layout
+    (["data.source=washington", "data.root=configs"], "data.root: root: no Washington RGB-D frames found under 'configs'"),
     (["data.source=tabletop"], "data.source"),
     (["data.root=README.md"], "data.root: 'README.md' exists and is not a folder"),
     (["data.root=[1, 2]"], "data.root: expected a folder path"),
@@ -267,7 +277,10 @@ def test_finished_results_are_never_replaced_without_overwrite(damage, tmp_path,
         (out / "results.csv").write_text((out / "results.csv").read_text().replace("0.01", "0.0101"))
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     ran = []
-    monkeypatch.setitem(cli.EXPERIMENTS, "socket_placement", "test_cli:_fake_socket_run")
+    from atgjax.studies import registry
+
+    monkeypatch.setitem(registry.STUDIES, "socket_placement",
+                        dataclasses.replace(registry.STUDIES["socket_placement"], runner="test_cli:_fake_socket_run"))
     monkeypatch.setattr(sys.modules[__name__], "_RAN", ran, raising=False)
     assert cli.main(["run", "configs/socket_placement_quick.yaml", "--out", str(out)]) == 2
     err = capsys.readouterr().err

@@ -13,14 +13,14 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import _fuzz as F
-from atgjax.studies import pose_estimation, socket_config
+from atgjax.studies import registry
 from atgjax.utils.config import ConfigError, deep_merge, load_config, parse_overrides
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = ("socket_placement_quick.yaml", "pose_estimation_quick.yaml", "socket_placement.yaml",
            "pose_estimation.yaml")
-VALIDATORS = {"socket_placement": socket_config.resolve_config, "pose_estimation": pose_estimation.resolve_config}
-DEFAULTS = {"socket_placement": socket_config.default_config(), "pose_estimation": pose_estimation.default_config()}
+VALIDATORS = {name: study.resolve for name, study in registry.STUDIES.items() if study.resolver is not None}
+DEFAULTS = {name: registry.get(name).default_config() for name in VALIDATORS}
 
 
 def _leaf_keys(tree, prefix=""):

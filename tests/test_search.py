@@ -2,7 +2,7 @@
 
 - the spiral's geometry (a plain-NumPy check of coverage and spacing);
 - the a_VV's robust combination of pair translations on hand-built cases;
-- the closed loop converges on a toy world where one execution does not (a 60 % actuator);
+- (the closed loop converging where one execution does not is tested on the agent loop: tests/test_agent.py);
 - the force-controlled spiral search in MJX on the socket scene: it seats a socket offset by less than its radius,
   gives up cleanly beyond it, and never reports "seated" unless the simulator agrees.
 """
@@ -16,7 +16,6 @@ import pytest
 
 from atgjax.actions.search import DONE, SearchConfig, spiral_offsets
 from atgjax.actions.translation import combine_pair_moves
-from atgjax.studies.pipeline import closed_loop
 
 
 def test_spiral_starts_at_the_centre_covers_the_disc_and_keeps_its_spacing():
@@ -61,48 +60,6 @@ def test_pair_moves_mean_median_and_consensus():
         combine_pair_moves(moves, use, "vote")
 
 
-def _toy_loop(n_iterations, efficiency=0.6):
-    """A world that is a point; the command is the vector to the goal, the actuator moves only 60 % of it."""
-    goal = jnp.asarray([0.05, -0.02, 0.01])
-
-    def observe_fn(w, k):
-        return w  # the observation is the point itself
-
-    def command_fn(obs):
-        return goal - obs, jnp.asarray(True)
-
-    def move_fn(w, delta):
-        return w + efficiency * delta
-
-    def measure_fn(w):
-        return jnp.linalg.norm(w - goal)
-
-    return jax.jit(lambda w0: closed_loop(w0, w0, observe_fn, command_fn, move_fn, measure_fn, jnp.zeros(3),
-                                          n_iterations, 1, 0.001, 1.0))
-
-
-def test_closed_loop_converges_where_one_iteration_does_not():
-    w0 = jnp.zeros(3)
-    start = float(np.linalg.norm([0.05, -0.02, 0.01]))  # 54.8 mm
-    _, it1, ok, err1 = _toy_loop(1)(w0)
-    # one execution leaves 40 % of the error: 21.9 mm
-    assert float(err1) == pytest.approx(0.4 * start, rel=1e-5) and int(it1) == 1 and bool(ok)
-    _, it8, _, err8 = _toy_loop(8)(w0)
-    # k executions leave 0.4^k of it; the loop stops once the command (0.4^k · 54.8 mm) is under 1 mm: k = 5
-    # (0.4^4 · 54.8 = 1.40 mm is still commanded, 0.4^5 · 54.8 = 0.56 mm is not), so 5 executions, 0.22 mm left
-    assert int(it8) == 5
-    assert float(err8) == pytest.approx(0.4 ** 5 * start, rel=1e-4)
-
-
-def test_closed_loop_stops_when_the_command_grows():
-    # An actuator that overshoots 2.5x: the error goes e -> -1.5 e, so the second command is 1.5x the first; the
-    # loop executes once and stops (a diverging servo), leaving 1.5 x 54.8 = 82.2 mm instead of running away.
-    start = float(np.linalg.norm([0.05, -0.02, 0.01]))
-    _, iters, _, err = _toy_loop(6, efficiency=2.5)(jnp.zeros(3))
-    assert int(iters) == 1
-    assert float(err) == pytest.approx(1.5 * start, rel=1e-5)
-
-
 @pytest.fixture(scope="module")
 def searched():
     """Three socket-scene worlds after the a_VV put the socket 10 mm above the bolt, off its axis by 3 mm (inside
@@ -115,8 +72,9 @@ def searched():
     from atgjax.sim.scenes import DIMENSIONS, build_model, name_id
     from atgjax.sim.truth import bolt_position, is_seated, socket_position
     from atgjax.sim.worlds import Perturbation, make_worlds
-    from atgjax.studies.pipeline import LoopConfig, _search_one
     from atgjax.actions.search import SpiralSearch
+    from atgjax.agent import HandBody
+    from atgjax.studies.pipeline import LoopConfig
 
     model = build_model("socket_placement")
     mm = mjx.put_model(model)
@@ -144,8 +102,9 @@ def searched():
     drop = 0.01 + DIMENSIONS["bolt_height_above_plate"] + 0.003
     worlds = move(worlds, np.tile([0.0, 0.0, -drop], (b, 1)))
     worlds = move(worlds, np.zeros((b, 3)))
-    lc = LoopConfig(search=cfg)
-    out, state = jax.jit(jax.vmap(lambda w, r: _search_one(mm, w, search, r, True, lc)))(worlds, rest)
+    body = HandBody(mm, None, jax.random.PRNGKey(0), search, search_steps=LoopConfig(search=cfg).search_steps(),
+                    search_every=int(cfg.control_every))  # the study's body (perception unused here)
+    out, state = jax.jit(jax.vmap(lambda w, r: body.run_search(w, r, True)))(worlds, rest)
     return np.asarray(is_seated(model, out.data)), jax.tree_util.tree_map(np.asarray, state)
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -83,6 +84,25 @@ def test_config_rejects_unknown_and_bad_values():
     assert four["demos"]["n_pools"] == 4
     fp1 = socket_config.config_fingerprint(socket_config.resolve_config({}))
     assert socket_config.config_fingerprint(four) != fp1
+
+
+def test_config_sections_resolve_to_the_runtimes_own_config_objects():
+    """One set of defaults: the study's perception, loop and search numbers are the runtime objects' defaults, and a
+    resolved config (YAML + --set) turns into those objects."""
+    from atgjax.actions.search import SearchConfig
+    from atgjax.perception.observe import PerceptionConfig
+    from atgjax.studies.pipeline import LoopConfig
+    from atgjax.studies.registry import STUDIES
+
+    cfg = socket_config.resolve_config({})
+    assert socket_config.perception_config(cfg) == PerceptionConfig()
+    assert socket_config.loop_config(cfg) == LoopConfig(search=SearchConfig())
+    changed = socket_config.resolve_config({"clusters": {"distance_m": 0.01}, "controller": {"settle_steps": 7},
+                                            "search": {"enabled": False}})
+    assert socket_config.perception_config(changed) == dataclasses.replace(PerceptionConfig(), cluster_distance_m=0.01)
+    assert socket_config.loop_config(changed) == LoopConfig(settle_steps=7, search=None)
+    study = STUDIES["socket_placement"]
+    assert study.default_config() == socket_config.default_config() and study.resolve({}) == cfg
 
 
 def test_results_store_keys_pools_and_summarizes_across_them(tmp_path):
@@ -226,36 +246,44 @@ def test_demo_own_pose_reaches_small_error(toy_run):
                                            cfg["demos"]["r_theta_range_rad"], cfg["demos"]["b_xy_radius_m"])
     demos, _ = record_demonstrations(sim, perts, 2, cfg["demos"]["approach_height_m"], cfg["demos"]["press_m"])
     policy, _, _ = learn_policy(demos[:1], cfg["action"]["n_pairs"], 4, cfg["action"]["stability_tol_m"])
-    # The fused sweep with the toy run's shapes (4 ATGs: n1, n2, single_b, refined_n2) hits its compile.
-    out = sim.sweep(sim.make(np.repeat(perts[:1], 2, axis=0)), sim.episode_static([policy] * 4), 2)
-    assert out["edge_ok"].all()
+    # The agent sweep with the toy run's shapes (4 ATGs: n1, n2, single_b, refined_n2, chunks of 2) hits its compile.
+    out = sim.agent_sweep(sim.make(np.repeat(perts[:1], 2, axis=0)), sim.agent_static([policy] * 4), 2)
+    assert out["edge_ok"].all() and np.all(out["iterations"] >= 1)
     assert np.all(out["socket_error_m"] < 0.01)  # vs ~0.05 m with no action
-    # The host-stepped reference loop agrees with the fused program (same physics, same perception).
-    ref = sim.run_trials(sim.make(np.repeat(perts[:1], 2, axis=0)), policy)
-    np.testing.assert_allclose(ref["socket_error_m"], out["socket_error_m"][:, 0], atol=1e-4)
 
 
-def test_notebook_runs_at_toy_size(toy_run, tmp_path):
-    import json
+def test_notebook_runs_at_toy_size(toy_run, tmp_path, monkeypatch, capsys):
+    """experiments/socket_placement.ipynb's code cells, run in this process (its compiled programs reused) on a copy
+    of the toy run's output with the toy run's config: the notebook resumes the finished trials and shows the
+    plot, the report and the headline."""
+    import shutil
     from pathlib import Path
 
+    import jax
     import nbformat
-    from nbclient import NotebookClient
 
+    toy_out, summary = toy_run
     repo = Path(__file__).resolve().parents[1]
     nb = nbformat.read(repo / "experiments" / "socket_placement.ipynb", as_version=4)
-    for cell in nb.cells:
-        if cell.cell_type == "code" and "OVERRIDES = {}" in cell.source:
-            cell.source = cell.source.replace("OVERRIDES = {}", "OVERRIDES = " + json.dumps(TOY).replace("false", "False").replace("true", "True"))
-    import os
-
-    import jax
-
-    os.environ["ATGJAX_REPO"] = str(repo)
-    os.environ["ATGJAX_JAX_CACHE"] = str(jax.config.jax_compilation_cache_dir)  # the suite's cache
-    os.environ["ATGJAX_NB_OUT"] = str(tmp_path / "nb")
-    NotebookClient(nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
-    assert (tmp_path / "nb" / "accuracy_vs_demos.png").is_file()
+    nbformat.validate(nb)
+    out = tmp_path / "nb"
+    shutil.copytree(toy_out, out)
+    monkeypatch.setenv("ATGJAX_REPO", str(repo))
+    monkeypatch.setenv("ATGJAX_NB_CONFIG", "configs/socket_placement.yaml")  # = default_config(), the toy run's base
+    monkeypatch.setenv("ATGJAX_NB_OUT", str(out))
+    monkeypatch.setenv("ATGJAX_JAX_CACHE", str(jax.config.jax_compilation_cache_dir))  # the suite's cache
+    ns: dict = {}
+    cells = [c for c in nb.cells if c.cell_type == "code"]
+    assert any("OVERRIDES = {}" in c.source for c in cells)
+    for i, cell in enumerate(cells):
+        src = cell.source.replace("OVERRIDES = {}", "OVERRIDES = " + repr(TOY))
+        exec(compile(src, f"socket_placement.ipynb cell {i}", "exec"), ns)
+    assert ns["summary"]["headline"] == summary["headline"]
+    assert (out / "results.csv").read_text() == (toy_out / "results.csv").read_text()
+    n_rows = sum(len(results.read_csv(f)) for f in toy_out.glob("results*.csv"))
+    assert ns["summary"]["resumed_trials"] == n_rows > 0  # nothing rerun
+    shown = capsys.readouterr().out
+    assert summary["headline"] in shown
 
 
 def test_fingerprint_carries_the_code_identity():

@@ -69,6 +69,9 @@ class AgentState:
       track_xyz: (C, 3) float32 each cluster's feature centroid at the last step moved by what the agent
         commanded since (world frame); track_valid: (C,) bool. The next observation's clusters are matched to
         these (`match_clusters`), since segmentation numbers clusters by size and a move can change the order.
+      informed: (C,) bool the cluster's belief rests on evidence: some memorised aspect had a finite likelihood
+        for it now or at an earlier step of the same (tracked) cluster. Only informed clusters get a MAP node, so
+        a cluster that matches nothing in memory (e.g. an empty memory) is never acted on from its flat prior.
     """
 
     belief: jnp.ndarray
@@ -81,6 +84,7 @@ class AgentState:
     step: jnp.ndarray
     track_xyz: jnp.ndarray
     track_valid: jnp.ndarray
+    informed: jnp.ndarray
 
 
 @struct.dataclass
@@ -110,14 +114,16 @@ def init_state(task: Task, n_clusters: int) -> AgentState:
     return AgentState(belief=jnp.tile(p[None, :], (c, 1)), last_action=act0, has_action=f,
                       edge=jnp.asarray(-1, jnp.int32), repeats=jnp.asarray(0, jnp.int32),
                       last_size=jnp.asarray(jnp.inf, jnp.float32), done=f, step=jnp.asarray(0, jnp.int32),
-                      track_xyz=jnp.zeros((c, 3), jnp.float32), track_valid=jnp.zeros((c,), bool))
+                      track_xyz=jnp.zeros((c, 3), jnp.float32), track_valid=jnp.zeros((c,), bool),
+                      informed=jnp.zeros((c,), bool))
 
 
 def cluster_centroids(obs):
     """(C, 3) mean position of each cluster's valid features (world frame), (C,) bool any valid."""
     w = obs.feature_valid.astype(jnp.float32)
     n = jnp.sum(w, axis=1)
-    xyz = jnp.sum(obs.feature_xyz * w[..., None], axis=1) / jnp.maximum(n, 1.0)[:, None]
+    pts = jnp.where(obs.feature_valid[..., None], obs.feature_xyz, 0.0)  # invalid slots may hold anything
+    xyz = jnp.sum(pts, axis=1) / jnp.maximum(n, 1.0)[:, None]
     return xyz, (n > 0) & obs.cluster_valid
 
 
@@ -248,7 +254,9 @@ def decide(world, state: AgentState, task: Task, body, cfg: AgentConfig):
     carried = jnp.where((perm >= 0)[:, None], state.belief[jnp.maximum(perm, 0)], fresh)
     prior = jnp.where(state.has_action, predict(carried, datg, state.last_action, fp), carried)
     belief, _ = update(prior, node_ll, obs.cluster_valid)
-    maps = assign_nodes(belief, obs.cluster_valid, cfg.distinct_nodes)
+    recognized = obs.cluster_valid & jnp.any(jnp.isfinite(node_ll), axis=1)
+    informed = recognized | (obs.cluster_valid & (perm >= 0) & state.informed[jnp.maximum(perm, 0)])
+    maps = assign_nodes(belief, informed, cfg.distinct_nodes)
     eq = task.planner.equiv_cost
     p1 = plan_from_maps(datg, maps, task.goal, eq, task.fallback)
     edge1 = p1["edge"]
@@ -263,7 +271,7 @@ def decide(world, state: AgentState, task: Task, body, cfg: AgentConfig):
     vv_stop = is_vv1 & (~ok1 | (size1 < cfg.converged_m) | (size1 > last) | (repeats >= max_rep))
     # A completed a_VV: predict its outcome, plan again from the prediction (the same observation).
     belief2 = jnp.where(vv_stop, predict(belief, datg, act1, fp), belief)
-    maps2 = jnp.where(vv_stop, assign_nodes(belief2, obs.cluster_valid, cfg.distinct_nodes), maps)
+    maps2 = jnp.where(vv_stop, assign_nodes(belief2, informed, cfg.distinct_nodes), maps)
     p2 = plan_from_maps(datg, maps2, task.goal, eq, task.fallback)
     d2, ok2, _ = edge_command(datg, p2["edge"], p2["maps"], obs, cfg)
     edge = jnp.where(vv_stop, p2["edge"], edge1)
@@ -283,7 +291,7 @@ def decide(world, state: AgentState, task: Task, body, cfg: AgentConfig):
         has_action=frame_act, edge=jnp.where(vv_exec, edge, -1).astype(jnp.int32),
         repeats=jnp.where(vv_exec, repeats + 1, 0).astype(jnp.int32),
         last_size=jnp.where(vv_exec, jnp.linalg.norm(delta), jnp.inf).astype(jnp.float32),
-        done=state.done | at_goal, step=state.step + 1, track_xyz=xyz, track_valid=cvalid)
+        done=state.done | at_goal, step=state.step + 1, track_xyz=xyz, track_valid=cvalid, informed=informed)
     # the acting cluster moves with the hand: the a_VV's tool cluster, else the cluster the plan acted from
     tc, _, _ = vv_clusters(datg, edge, jnp.where(vv_stop, p2["maps"], p1["maps"]))
     mover = jnp.where(is_vv, tc, jnp.where(vv_stop, p2["cluster"], p1["cluster"]))

@@ -175,8 +175,15 @@ def _gather_union(per_demo, ids_key, xyz_key, present_key, extra_keys=()):
     return union, np.stack(xyz), np.stack(present), {k: np.stack(v) for k, v in extras.items()}
 
 
+# A tool feature counts as held rigidly if its hand-frame displacement across the a_VV's keyframes is at most this
+# (metres). One default for the library and the studies (the socket study's config key action.stability_tol_m): the
+# traced features of the untrained embedded weights sit near the tool mask's centroid (docs/repeatability.md), which
+# shifts in the hand frame as the visible part of the mask changes, so the tolerance is cm-level, not mm-level.
+STABILITY_TOL_M = 0.05
+
+
 def learn_visual_visual(
-    demos, n_pairs: int = 5, *, step: int | None = None, stability_tol_m: float = 0.005,
+    demos, n_pairs: int = 5, *, step: int | None = None, stability_tol_m: float = STABILITY_TOL_M,
     converge_tol_m: float = 0.005, max_repeats: int = 5,
 ) -> tuple[VisualVisual, VVSelection]:
     """Learn the a_VV action of a step from one (single rule) or several (distilled rule) demonstrations.

@@ -30,10 +30,12 @@ def observation_aspects(obs: Observation) -> Aspect:
     c = obs.feature_ids.shape[0]
     frames = jnp.broadcast_to(obs.frame_pos[idx][None], (c, idx.shape[0], 3))
     w = obs.feature_valid.astype(jnp.float32)
-    centroid = jnp.sum(obs.feature_xyz * w[..., None], axis=1) / jnp.maximum(jnp.sum(w, axis=1), 1.0)[:, None]
+    pts = jnp.where(obs.feature_valid[..., None], obs.feature_xyz, 0.0)  # invalid slots may hold anything
+    centroid = jnp.sum(pts, axis=1) / jnp.maximum(jnp.sum(w, axis=1), 1.0)[:, None]
     return Aspect(
         ids=jnp.where(obs.feature_valid[..., None], obs.feature_ids, -1), level=obs.feature_level,
-        response=jnp.where(obs.feature_valid, obs.feature_response, 0.0), xyz=obs.feature_xyz,
+        response=jnp.where(obs.feature_valid, obs.feature_response, 0.0),
+        xyz=jnp.where(obs.feature_valid[..., None], obs.feature_xyz, 0.0),
         valid=obs.feature_valid, centroid=centroid, frames_xyz=frames, frames_valid=jnp.ones(frames.shape[:2], bool),
         force=jnp.zeros((c, 3)), force_valid=jnp.zeros((c,), bool), proprio=jnp.zeros((c, 0, 3)),
         proprio_valid=jnp.zeros((c, 0), bool))

@@ -29,6 +29,11 @@ from atgjax.vision.hierarchical import hierarchical_features
 class PerceptionConfig:
     """Static sizes of perception (hashable; changing one recompiles).
 
+    The defaults are the socket study's (`atgjax.studies.socket_config.default_config` reads them from here, so
+    there is one set of numbers): 8 conv5 features per cluster (the untrained embedded weights' conv4 / conv3
+    tuples do not repeat across views, docs/repeatability.md; the papers' (3, 3, 3) goes with trained weights) and
+    a 3 cm clustering distance (joins the palm and the grasped ratchet, 2.1 cm apart, into one tool cluster).
+
     Attributes:
       camera: camera name in the scene (fixed in the world).
       width, height: image size, pixels (fed to AlexNet at this resolution).
@@ -48,10 +53,10 @@ class PerceptionConfig:
     camera: str = "overhead"
     width: int = 99
     height: int = 99
-    n_per_layer: tuple = (3, 3, 3)
+    n_per_layer: tuple = (8, 0, 0)
     arch: str = "caffenet"
     max_clusters: int = 2
-    cluster_distance_m: float = 0.01
+    cluster_distance_m: float = 0.03
     ransac_iters: int = 64
     ransac_threshold_m: float = 0.005
     dilate_px: int = 2

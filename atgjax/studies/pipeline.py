@@ -1,25 +1,20 @@
-"""The socket-placement trial loop (000 §III-D, §IV-D), batched over worlds.
+"""The socket-placement task (000 §III-D, §IV-D) on the agent loop, batched over worlds.
 
-One a_VV iteration for every world of a batch (`vv_command`, pure and vmapped):
+A learned socket ATG (`VVPolicy`: its a_VV edge, the tool / target aspects of its demonstrations and the
+seating drop) becomes an `atgjax.agent.Task` (`socket_task`): tool node 0 and target node 1 linked by the a_VV
+to the interaction node 2, the seating a_RP (with the structural search) to the seated node 3, the goal. A trial
+is `atgjax.agent.run_batch` on the right hand (`atgjax.agent.HandBody`): every step observes, updates the Bayes
+filter, plans from the MAP nodes and executes the first edge's action through MJX physics (`agent_trials`);
+`SocketSim.agent_sweep` runs every trial under every ATG of a sweep as one jitted, vmapped program, the trial
+axis sharded over devices (`atgjax.studies.sharding.sharded_map`).
 
-    observation (C clusters of hierarchical features, world frame)
-      → aspects → log-likelihood against the bank of the ATG's tool / target aspects → MAP node per cluster
-      → the planner's a_VV edge is executable iff a cluster maps to the tool node and another to the target
-      → goals g_m = xyz(target feature m) + offset_m (`atgjax.actions.goals_from_features`)
-      → φ_V = Σ_m |v_m + t − g_m|² minimised over the hand translation t (tool features move rigidly with
-        the hand): t = mean_m (g_m − v_m)
-      → hand position targets += gain · t, physics (`atgjax.sim.rollout`) until the hand settles
+`vv_command` is one a_VV iteration in closed form for one world and one policy (joint MAP of two distinct
+clusters → goals g_m = xyz(target feature m) + offset_m → the φ_V minimiser over the hand translation); it is
+differentiable in the offsets and is what the offset refinement (`atgjax.studies.refine`) runs.
 
-The study runs `episode` (one trial, every ATG; vmapped over trials and ATGs, jitted once, the trial axis
-sharded by `sharded_map` via `SocketSim.sweep`): it repeats the step with refreshed observations up to
-max_iterations (a `lax.scan`; converged worlds get zero moves), then seats the socket with the demonstrated
-a_RP drop (physics with socket–bolt contacts). `SocketSim.run_trials` is the same loop stepped from the host
-(one round trip per iteration); the tests check that both agree.
-
-Simplifications (stated in the report): the hand is translated only (its orientation is the grasp's, as
-in the demonstrations); the bolt platform is static, so its features are re-observed with the tool's at
-every iteration but only the tool cluster's assignment can change. After the seating drop the structural
-search (`atgjax.actions.search`, when `LoopConfig.search` is set) runs as a controller inside one more rollout.
+Simplifications (stated in the report): the hand is translated only (its orientation is the grasp's, as in the
+demonstrations); the bolt platform is static. After the seating drop the structural search
+(`atgjax.actions.search`, when `LoopConfig.search` is set) runs as a controller inside one more rollout.
 """
 
 from __future__ import annotations
@@ -40,7 +35,6 @@ from atgjax.aspects import AspectBank, log_likelihood
 from atgjax.sim.rollout import rollout
 from atgjax.sim.scenes import name_id
 from atgjax.sim.sensors import FRAME_INDEX
-from atgjax.sim.truth import bolt_position, is_seated, socket_error, socket_position
 from atgjax.sim.worlds import Perturbation, make_worlds
 from atgjax.perception import PerceptionConfig, PerceptionParams, observation_aspects, observe
 
@@ -118,7 +112,8 @@ def vv_command(obs, policy: VVPolicy, offsets=None, combine: str = "mean", conse
 
 @dataclasses.dataclass(frozen=True)
 class LoopConfig:
-    """Static knobs of the trial loop.
+    """Static knobs of the trial loop (the defaults are the socket study's: `socket_config.default_config` reads
+    them from here; `socket_config.loop_config` builds one from a resolved config).
 
     Attributes:
       max_iterations: a_VV executions at most (observe → move), each with a fresh observation.
@@ -136,14 +131,14 @@ class LoopConfig:
         resumed check).
     """
 
-    max_iterations: int = 2
+    max_iterations: int = 4
     settle_steps: int = 50
-    converged_m: float = 0.002
+    converged_m: float = 0.001
     gain: float = 1.0
     move_steps: int = 50
     seat_rollouts: int = 2
     seated_tol_m: float = 0.002
-    combine: str = "mean"
+    combine: str = "consensus"
     consensus_m: float = 0.005
     search: SearchConfig | None = None
     search_ticks: int = 0
@@ -160,10 +155,9 @@ class SocketSim:
     """Host-side driver: one scene, its perception and loop configuration, jitted batch stages.
 
     Every stage is jitted once per batch size (trials run in chunks of one size, demonstrations padded to it).
-    The study runs whole episodes through `sweep` (one fused `lax.scan` over the a_VV iterations and the seating,
-    no host round trip inside a call); `run_trials` is the stage-by-stage form (the host loops between stages:
-    one round trip per a_VV iteration, never per physics step), kept as the readable reference and for the
-    trial-by-trial benchmark baseline.
+    `make`, `observe` and `move` are the batch stages the demonstrator and the refinement use; the study's
+    trials run through `agent_sweep` (the agent loop, one jitted program per chunk of trials, no host round trip
+    inside a call).
     """
 
     def __init__(self, model, pparams: PerceptionParams, pcfg: PerceptionConfig, lcfg: LoopConfig, seed: int = 0):
@@ -176,11 +170,7 @@ class SocketSim:
         self.slide_act = np.array([name_id(model, "actuator", n) for n in ("rh_x", "rh_y", "rh_z")], np.int32)
         # Model and parameters are jit arguments (not closed-over constants): small HLO, reusable compiles.
         self._observe = jax.jit(jax.vmap(lambda mm, d, pp, k: observe(mm, d, pp, k, pcfg), in_axes=(None, 0, None, None)))
-        self._command = jax.jit(jax.vmap(lambda o, p: vv_command(o, p, combine=lcfg.combine, consensus_m=lcfg.consensus_m),
-                                         in_axes=(0, None)))
         self.search = None if lcfg.search is None else SpiralSearch.create(model, lcfg.search)
-        self._search = None if self.search is None else jax.jit(jax.vmap(
-            lambda mm, w, r, on: _search_one(mm, w, self.search, r, on, lcfg), in_axes=(None, 0, 0, None)))
         self.timings: dict[str, float] = {}
 
     def _tick(self, name, t0):
@@ -216,111 +206,13 @@ class SocketSim:
         t0 = time.perf_counter()
         ctrl = worlds.data.ctrl.at[:, self.slide_act].add(jnp.asarray(delta, jnp.float32))
         worlds = worlds.replace(data=worlds.data.replace(ctrl=ctrl))
-        with jax.default_matmul_precision(self.pcfg.precision):  # as `episode` (reproducible across backends)
+        with jax.default_matmul_precision(self.pcfg.precision):  # as the agent loop (reproducible across backends)
             worlds, _, _ = rollout(self.mjx_model, worlds, n_steps, record_every=n_steps)
         jax.block_until_ready(worlds.data.qpos)
         self._tick("physics_s", t0)
         return worlds
 
-    def command(self, obs, policy: VVPolicy):
-        t0 = time.perf_counter()
-        out = self._command(obs, policy)
-        jax.block_until_ready(out)
-        self._tick("plan_and_goals_s", t0)
-        return out
-
-    def run_trials(self, worlds, policy: VVPolicy, obs0=None) -> dict[str, np.ndarray]:
-        """The a_VV loop and the seating for a batch of worlds under one ATG's policy.
-
-        Args:
-          worlds: `Worlds` (B) at their start states.
-          policy: `VVPolicy` (unbatched, shared by the batch).
-          obs0: the start states' observations (shared across ATGs), or None to observe here.
-
-        Returns:
-          dict of (B,) arrays: socket_error_m (after the a_VV, to the socket centred over the bolt at the
-          demonstrated approach height), seated_error_m (after seating, to the seated pose), success (seated),
-          iterations, edge_ok (the a_VV edge could run at the first iteration).
-        """
-        lc = self.lcfg
-        b = worlds.n_worlds
-        obs = obs0 if obs0 is not None else self.observe(worlds, 0)[0]
-        done = np.zeros(b, bool)
-        last = np.full(b, np.inf)
-        iterations = np.zeros(b, np.int32)
-        edge_ok0 = None
-        for it in range(lc.max_iterations):
-            if it > 0:
-                obs = self.observe(worlds, it)[0]
-            delta, ok, _ = self.command(obs, policy)
-            delta, ok = np.asarray(delta), np.asarray(ok)
-            if edge_ok0 is None:
-                edge_ok0 = ok.copy()
-            size = np.linalg.norm(delta, axis=1)
-            done |= ~ok | (size < lc.converged_m) | (size > last)  # as `closed_loop`
-            if done.all():
-                break
-            active = ~done
-            last = np.where(active, size, last)
-            iterations += active.astype(np.int32)
-            step = np.where(active[:, None], lc.gain * delta, 0.0)
-            worlds = self.move(worlds, step, lc.move_steps)
-        approach = self.approach_target(worlds, policy)
-        err_pre = np.linalg.norm(np.asarray(socket_position(self.model, worlds.data)) - approach, axis=1)
-        rest = None
-        if self.search is not None:
-            rest = jax.vmap(self.search.wrist)(worlds.data)
-        seat = np.broadcast_to(np.asarray(policy.seat_offset, np.float32), (b, 3))
-        worlds = self.move(worlds, seat, lc.move_steps)
-        for _ in range(lc.seat_rollouts - 1):
-            worlds = self.move(worlds, np.zeros_like(seat), lc.move_steps)
-        extra = {}
-        if self.search is not None:
-            t0 = time.perf_counter()
-            worlds, sstate = self._search(self.mjx_model, worlds, rest, jnp.any(policy.valid))
-            jax.block_until_ready(worlds.data.qpos)
-            self._tick("physics_s", t0)
-            extra = {k: np.asarray(v) for k, v in search_outputs(sstate).items()}
-        seated_err = np.asarray(socket_error(self.model, worlds.data))
-        success = np.asarray(is_seated(self.model, worlds.data, lc.seated_tol_m))
-        return {"socket_error_m": err_pre, "seated_error_m": seated_err, "success": success,
-                "iterations": iterations, "edge_ok": edge_ok0, "worlds": worlds, **extra}
-
-    def approach_target(self, worlds, policy: VVPolicy) -> np.ndarray:
-        """Ground truth of the a_VV's end (evaluation only; the learner never reads it): the socket tip on the
-        bolt axis, `approach_height_m` above the bolt top (the relation the demonstrator showed), (B, 3)."""
-        top = np.asarray(bolt_position(self.model, worlds.data), np.float64)
-        return top + np.array([0.0, 0.0, self.approach_height_m])[None, :]
-
     approach_height_m = 0.01  # set by the study from the demonstration config
-
-    def episode_config(self) -> EpisodeConfig:
-        from atgjax.sim.scenes import DIMENSIONS
-
-        return EpisodeConfig(self.pcfg, self.lcfg, tuple(int(i) for i in self.slide_act),
-                             name_id(self.model, "site", "socket_tip"), name_id(self.model, "site", "bolt_top"),
-                             float(self.approach_height_m), float(DIMENSIONS["bolt_height_above_plate"]))
-
-    def episode_static(self, policies: list) -> EpisodeStatic:
-        """`EpisodeStatic` for a list of policies (None = the ATG has no a_VV edge: a policy that never
-        moves and never seats, padded from the first learned one)."""
-        ref = next((p for p in policies if p is not None), None)
-        if ref is None:
-            raise ValueError("policies: no ATG has an a_VV edge")
-        idle = ref.replace(valid=jnp.zeros_like(ref.valid), seat_offset=jnp.zeros_like(ref.seat_offset))
-        return EpisodeStatic(self.mjx_model, self.pparams, stack_policies([idle if p is None else p for p in policies]),
-                             self.key, self.search)
-
-    def sweep(self, worlds, static: EpisodeStatic, chunk: int | None = None, mesh=None) -> dict[str, np.ndarray]:
-        """Every trial of `worlds` (B) under every ATG of `static` through one jitted, vmapped program, the
-        trial axis sharded over devices (`atgjax.studies.sharding.sharded_map`). Returns (B, A) arrays."""
-        from atgjax.studies.sharding import sharded_map
-
-        t0 = time.perf_counter()
-        out = sharded_map(episode_fn(self.episode_config()), worlds, static, mesh=mesh, chunk_size=chunk)
-        self._tick("episode_s", t0)
-        return out
-
 
     def agent_episode(self) -> AgentEpisode:
         from atgjax.sim.scenes import DIMENSIONS
@@ -357,51 +249,6 @@ class SocketSim:
         return out
 
 
-def stack_policies(policies: list[VVPolicy]) -> VVPolicy:
-    """Stack policies of equal capacities along a new leading axis (for vmapping over ATGs)."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *policies)
-
-
-def to_numpy(tree) -> Any:
-    return jax.tree_util.tree_map(np.asarray, tree)
-
-
-# ------------------------------------------------------------------ the fused trial (one jitted program)
-
-
-@dataclasses.dataclass(frozen=True)
-class EpisodeConfig:
-    """Static description of one fused trial (hashable: the compiled program is keyed by it).
-
-    Attributes:
-      pcfg, lcfg: perception and loop configurations.
-      slide_act: (3,) actuator ids of the right hand's x / y / z slides.
-      socket_site, bolt_site: site ids of `socket_tip` and `bolt_top`.
-      approach_height_m: the demonstrated a_VV end height of the socket tip above the bolt top.
-      seated_drop_m: bolt height above the plate (seated tip = bolt top − this).
-    """
-
-    pcfg: PerceptionConfig
-    lcfg: LoopConfig
-    slide_act: tuple
-    socket_site: int
-    bolt_site: int
-    approach_height_m: float
-    seated_drop_m: float
-
-
-@struct.dataclass
-class EpisodeStatic:
-    """Arrays shared by every trial of a sweep (replicated over devices): the scene, perception and the A
-    stacked ATG policies (`stack_policies`), and the base PRNG key."""
-
-    mjx_model: Any
-    pparams: PerceptionParams
-    policies: VVPolicy
-    key: jnp.ndarray
-    search: SpiralSearch | None = None
-
-
 def _move_one(mjx_model, world, delta, slide_act, n_steps):
     """Add `delta` (3,) to one world's hand position targets and simulate n_steps (physics, MJX)."""
     ctrl = world.data.ctrl.at[jnp.asarray(slide_act)].add(delta)
@@ -410,181 +257,12 @@ def _move_one(mjx_model, world, delta, slide_act, n_steps):
     return jax.tree_util.tree_map(lambda x: x[0], out)
 
 
-def closed_loop(world, obs0, observe_fn, command_fn, move_fn, measure_fn, seat_offset, n_iterations: int,
-                n_seat: int, converged_m: float, gain: float):
-    """The closed-loop a_VV followed by the demonstrated seating drop, as ONE `lax.scan` (one physics call site).
-
-        phases k = 0 .. I + R − 1 (I = n_iterations, R = n_seat):
-          k < I:  [observe (k > 0)] → command → move (nothing once converged or when the edge cannot run)
-          k = I:  measure (the a_VV's end) → move by seat_offset
-          k > I:  move by 0 (settle)
-
-    000 §III-A5: the a_VV "is executed multiple times with updated visual feature locations on the grasped
-    object until convergence": a world stops once its commanded translation is shorter than `converged_m`, or
-    longer than its last executed one (diverging: the features no longer agree), or its edge cannot run; at most
-    I executions. The phase index is unbatched, so the observation's `lax.cond`
-    stays a real branch under vmap.
-
-    Args:
-      world: the state (any pytree); obs0: the first observation.
-      observe_fn(world, k) -> obs; command_fn(obs) -> (delta (3,), ok ()); move_fn(world, delta (3,)) -> world;
-      measure_fn(world) -> pytree; its value at k = I (before the seating move) is returned.
-      seat_offset: (3,) the seating a_RP's move; gain: fraction of each command applied.
-
-    Returns:
-      (world, iterations () int32 executions, edge_ok () bool at the first iteration, measure_fn's value).
-    """
-    n_it, n_seat = int(n_iterations), int(n_seat)
-    measured0 = jax.eval_shape(measure_fn, world)
-    measured0 = jax.tree_util.tree_map(lambda sd: jnp.zeros(sd.shape, sd.dtype), measured0)
-
-    def body(carry, k):
-        w, obs, done, iters, ok0, measured, last = carry
-        obs = jax.lax.cond((k > 0) & (k < n_it), lambda: observe_fn(w, k), lambda: obs)
-        delta, ok = command_fn(obs)
-        vv = k < n_it
-        ok0 = jnp.where(k == 0, ok, ok0)
-        # Stop before moving when converged (the command is under the tolerance), when the edge cannot run, or
-        # when the command grew since the last execution: the feature error of a servo that works shrinks, so a
-        # growing one means the re-observed features no longer agree with the last ones (e.g. the tool cluster
-        # merged with the target's as it came close) and a further move would follow them away.
-        size = jnp.linalg.norm(delta)
-        done = jnp.where(vv, done | ~ok | (size < converged_m) | (size > last), done)
-        active = vv & ~done
-        last = jnp.where(active, size, last)
-        now = measure_fn(w)
-        measured = jax.tree_util.tree_map(lambda a, b: jnp.where(k == n_it, a, b), now, measured)
-        move = jnp.where(active, gain * delta, 0.0)
-        move = jnp.where(k == n_it, seat_offset, move)
-        w = move_fn(w, move)
-        return (w, obs, done, iters + active.astype(jnp.int32), ok0, measured, last), None
-
-    init = (world, obs0, jnp.asarray(False), jnp.asarray(0, jnp.int32), jnp.asarray(False), measured0,
-            jnp.asarray(jnp.inf, jnp.float32))
-    (w, _, _, iters, ok0, measured, _), _ = jax.lax.scan(body, init, jnp.arange(n_it + n_seat))
-    return w, iters, ok0, measured
-
-
-def _search_one(mjx_model, world, search: SpiralSearch, rest, enabled, lc: LoopConfig):
-    """The structural search's rollout for one world after the seating drop (sensors fresh at every tick).
-
-    Args: rest: (6,) wrist force and torque with the tool hanging free; enabled: () bool (False: the search idles).
-    Returns: (world, `SearchState`).
-    """
-    state = search.start(world.data, rest[:3], rest[3:], enabled)
-    batch = jax.tree_util.tree_map(lambda x: x[None], world)
-    ce = int(lc.search.control_every)
-    out, sstate, _ = rollout(mjx_model, batch, lc.search_steps(), controller=search,
-                             controller_state=jax.tree_util.tree_map(lambda x: x[None], state), control_every=ce,
-                             record_every=ce)
-    return jax.tree_util.tree_map(lambda x: x[0], out), jax.tree_util.tree_map(lambda x: x[0], sstate)
-
-
 def search_outputs(sstate) -> dict:
     """The per-trial columns of a finished search: what the robot believes (`search_found`: it checked the
     socket seated), whether it searched at all (`search_needed`: the socket rested on something after the
     drop), spiral points visited and the final mode (`atgjax.actions.search.MODE_NAMES`)."""
     return {"search_found": sstate.found, "search_needed": sstate.blocked0, "search_points": sstate.points,
             "search_mode": sstate.mode}
-
-
-def episode(world, st: EpisodeStatic, ec: EpisodeConfig):
-    """One trial under every ATG of `st.policies`, fully on device (vmap it over trials).
-
-        observe (shared by the ATGs) → per ATG, phases k = 0 .. I + R − 1 (I = max_iterations,
-        R = seat_rollouts) of one `lax.scan`:
-          k < I:  [observe (k > 0)] → a_VV command → physics
-          k = I:  metric (socket vs its approach target) → a_RP seat drop → physics
-          k > I:  physics (settle)
-        → seated?
-
-    Physics and the in-loop perception appear ONCE in the program (the phase index is the scan counter,
-    unbatched, so the `lax.cond`s stay conditionals under vmap and skip the work they guard): compile time
-    scales with one copy of each instead of one per call site. Same arithmetic as `SocketSim.run_trials`.
-
-    Args:
-      world: one world's `Worlds` entry (unbatched data and eq_data) at its start state.
-      st: `EpisodeStatic` with A stacked policies; ec: `EpisodeConfig` (static).
-
-    Returns:
-      dict of (A,) arrays: socket_error_m, seated_error_m, success, iterations, edge_ok (first iteration).
-    """
-    with jax.default_matmul_precision(ec.pcfg.precision):  # every matmul/conv of the trial (read at trace time)
-        return _episode(world, st, ec)
-
-
-def _episode(world, st: EpisodeStatic, ec: EpisodeConfig):
-    lc, m = ec.lcfg, st.mjx_model
-    n_it, n_seat = int(lc.max_iterations), int(lc.seat_rollouts)
-    if n_it < 1 or n_seat < 1:
-        raise ValueError(f"ec.lcfg: expected max_iterations >= 1 and seat_rollouts >= 1, got {n_it}, {n_seat}")
-    obs0, _ = observe(m, world.data, st.pparams, jax.random.fold_in(st.key, 0), ec.pcfg)  # as SocketSim.observe
-    up = jnp.asarray([0.0, 0.0, ec.approach_height_m], jnp.float32)
-
-    def per_atg(policy):
-        def observe_fn(w, k):
-            return observe(m, w.data, st.pparams, jax.random.fold_in(st.key, k), ec.pcfg)[0]
-
-        def command_fn(obs):
-            delta, ok, _ = vv_command(obs, policy, combine=lc.combine, consensus_m=lc.consensus_m)
-            return delta, ok
-
-        def measure_fn(w):  # the a_VV's end (Fig. 11's metric) and the wrist load with the tool hanging free
-            err = jnp.linalg.norm(w.data.site_xpos[ec.socket_site] - (w.data.site_xpos[ec.bolt_site] + up))
-            rest = jnp.zeros((6,), jnp.float32) if st.search is None else st.search.wrist(w.data)
-            return err, rest
-
-        def move_fn(w, delta):
-            return _move_one(m, w, delta, ec.slide_act, lc.move_steps)
-
-        w, iters, ok0, (err, rest) = closed_loop(world, obs0, observe_fn, command_fn, move_fn, measure_fn,
-                                                 policy.seat_offset, n_it, n_seat, lc.converged_m, lc.gain)
-        out = {}
-        if st.search is not None:  # the mating a_RP's structural search (an edge whose policy learned nothing: idle)
-            w, sstate = _search_one(m, w, st.search, rest, jnp.any(policy.valid), lc)
-            out = search_outputs(sstate)
-        seated_target = w.data.site_xpos[ec.bolt_site] - jnp.asarray([0.0, 0.0, ec.seated_drop_m], jnp.float32)
-        seated_err = jnp.linalg.norm(w.data.site_xpos[ec.socket_site] - seated_target)
-        return {"socket_error_m": err, "seated_error_m": seated_err, "success": seated_err <= lc.seated_tol_m,
-                "iterations": iters, "edge_ok": ok0, **out}
-
-    return jax.vmap(per_atg)(st.policies)
-
-
-_EPISODE_FNS: dict = {}
-
-
-def episode_fn(ec: EpisodeConfig):
-    """The per-trial function `fn(world, static)` for `sharded_map`, one object per `EpisodeConfig` (so every
-    sweep of a process, and the benchmark's sequential baseline, reuse one compiled program)."""
-    if ec not in _EPISODE_FNS:
-        _EPISODE_FNS[ec] = lambda world, st: episode(world, st, ec)
-    return _EPISODE_FNS[ec]
-
-
-_SEQUENTIAL: dict = {}
-
-
-def run_sequential(worlds, st: EpisodeStatic, ec: EpisodeConfig, device=None) -> dict[str, np.ndarray]:
-    """The same episode trial by trial (one trial per jitted call; the benchmark's baseline).
-
-    Args:
-      worlds: `Worlds` (B); st, ec: as `episode`.
-      device: run on this `jax.Device` (e.g. `jax.devices("cpu")[0]`: the trial-by-trial CPU baseline of
-        `atgjax bench sweep`); None = the default device.
-    """
-    if ec not in _SEQUENTIAL:
-        _SEQUENTIAL[ec] = jax.jit(lambda w, s: episode(w, s, ec))
-    fn = _SEQUENTIAL[ec]
-    if device is not None:
-        st = jax.device_put(st, device)
-    outs = []
-    for i in range(worlds.n_worlds):
-        w = jax.tree_util.tree_map(lambda x: x[i], worlds)
-        if device is not None:
-            w = jax.device_put(w, device)
-        outs.append(jax.tree_util.tree_map(np.asarray, jax.block_until_ready(fn(w, st))))
-    return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *outs)
 
 
 # ------------------------------------------------------------------ the study on the agent loop (production path)

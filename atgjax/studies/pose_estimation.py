@@ -225,6 +225,9 @@ def _time_matching(score_fn, params, obs_aspect, memory, repeats: int = 5) -> fl
 def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
     """Run the study; write results.csv, summary.json, methods.png, matches.png into `out_dir`.
 
+    Stages: dataset → features (the memory's and the test frames' aspects) → scores per likelihood form (and the
+    fitted parameters) and baselines → per-method MAP estimates and errors → results.csv, pictures, summary.json.
+
     Args:
       config: a dict merged over `default_config()` (unknown keys raise KeyError).
       out_dir: output folder.
@@ -233,59 +236,100 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
     Returns:
       The summary dict (also in summary.json), with a one-line "headline".
     """
-    from atgjax.data import load_frame
-    from atgjax.studies.pose_features import depth_descriptors, extract_aspects, global_descriptors, prepare_frame
-    from atgjax.studies.pose_fit import fit_positive_params, heldout_training_split
-    from atgjax.studies.pose_kernel import likelihood_form
-    from atgjax.studies.pose_plots import PAPER_TABLE_I, plot_matches, plot_methods
-    from atgjax.vision import resolve_weights
-
     cfg = resolve_config(config)
-    lk = cfg["likelihood"]
-    forms = list(lk["forms"])
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    timings = {}
+    timings: dict = {}
     t_start = time.perf_counter()
+    d = _prepare(cfg, out_dir, timings)
+    _features(cfg, d, timings, feature_fn)
+    scores, fitted_all = _likelihood_scores(cfg, d, timings)
+    scores.update(_baseline_scores(cfg, d, timings))
+    methods, rows, per_method_idx = _evaluate(cfg, d, scores)
+    _write_results_csv(out_dir / "results.csv", rows)
+    pictures = _pictures(cfg, d, methods, per_method_idx, out_dir)
+    timings["total_s"] = time.perf_counter() - t_start
+    summary = _summary(cfg, d, methods, fitted_all, timings, pictures)
+    atomic_write_json(out_dir / "summary.json", summary)
+    return summary
+
+
+@dataclasses.dataclass
+class _Data:
+    """What the stages pass on: the split records, the prepared frames and their labels, then the features."""
+
+    train: list
+    test: list
+    prepared: list
+    angles: np.ndarray
+    objects: np.ndarray
+    videos: np.ndarray
+    focal: float
+    dataset_label: str
+    manifest: dict | None
+    params: dict | None = None
+    identity: dict | None = None
+    aspects: list | None = None
+    feats: list | None = None
+
+    @property
+    def n_train(self) -> int:
+        return len(self.train)
+
+    def allowed(self, same_object: bool) -> np.ndarray:
+        """(test, memory) which memory aspects a test frame may match."""
+        te, tr = self.objects[self.n_train:], self.objects[:self.n_train]
+        return (te[:, None] == tr[None, :]) if same_object else np.ones((len(self.test), self.n_train), bool)
+
+
+def _prepare(cfg: dict, out_dir: Path, timings: dict) -> _Data:
+    """The dataset's records split into memory (train) and test frames, loaded and prepared for the network."""
+    from atgjax.data import load_frame
+    from atgjax.studies.pose_features import prepare_frame
 
     t0 = time.perf_counter()
     records, focal, full_size, dataset_label, manifest = _load_dataset(cfg, out_dir)
     train, test = protocol.split_train_test(records)
     timings["dataset_s"] = time.perf_counter() - t0
-
     fc = cfg["features"]
     t0 = time.perf_counter()
     frames = [load_frame(r) for r in train + test]
     prepared = [prepare_frame(f, int(fc["input_size_px"]), focal_px=focal, full_size=full_size,
                               mask_dilate_px=int(fc["mask_dilate_px"])) for f in frames]
     timings["load_prepare_s"] = time.perf_counter() - t0
-    n_train = len(train)
-    angles = np.asarray([f.angle_deg for f in frames], np.float64)
-    objects = np.asarray([r.object_id for r in train + test])
-    videos = np.asarray([r.video for r in train + test])
+    return _Data(train, test, prepared, np.asarray([f.angle_deg for f in frames], np.float64),
+                 np.asarray([r.object_id for r in train + test]), np.asarray([r.video for r in train + test]),
+                 focal, dataset_label, manifest)
 
+
+def _features(cfg: dict, d: _Data, timings: dict, feature_fn) -> None:
+    """Every frame's aspect (hierarchical CNN features, 3-D points from depth) with the config's weights."""
+    from atgjax.studies.pose_features import extract_aspects
+    from atgjax.vision import resolve_weights
+
+    fc = cfg["features"]
     want_fc7 = bool(cfg["baselines"]["global_cnn"] and cfg["baselines"]["fc7"])
-    params, identity = resolve_weights(fc["weights"], arch=fc["arch"], include_fc=want_fc7)
-
-    aspects, feats, feat_s = extract_aspects(params, prepared,
-                                             n_per_layer=fc["n_per_layer"], arch=fc["arch"], feature_fn=feature_fn,
-                                             batch=int(fc["batch"]))
+    d.params, d.identity = resolve_weights(fc["weights"], arch=fc["arch"], include_fc=want_fc7)
+    d.aspects, d.feats, feat_s = extract_aspects(d.params, d.prepared, n_per_layer=fc["n_per_layer"], arch=fc["arch"],
+                                                 feature_fn=feature_fn, batch=int(fc["batch"]))
     timings["features_total_s"] = float(np.sum(feat_s))
     timings["features_first_frame_s"] = float(feat_s[0])
     timings["features_per_frame_s"] = float(np.median(feat_s[1:])) if len(feat_s) > 1 else float(feat_s[0])
 
-    obs = aspects[n_train:]
-    tr_ang, te_ang = angles[:n_train], angles[n_train:]
-    tr_obj, te_obj = objects[:n_train], objects[n_train:]
-    same_obj = cfg["protocol"]["memory"] == "same_object"
-    allowed = (te_obj[:, None] == tr_obj[None, :]) if same_obj else np.ones((len(test), n_train), bool)
-    chunk = int(cfg["protocol"]["match_chunk"])
 
-    paper = {"beta": float(lk["beta"]), "c_q": float(lk["c_q"])}
-    reading = lk["reading"]
+def _likelihood_scores(cfg: dict, d: _Data, timings: dict) -> tuple[dict, dict]:
+    """(test, memory) scores of every likelihood form at the paper's parameters and, when enabled, at parameters
+    fitted on training views only. Returns (method name -> scores, form -> fitted parameters and history)."""
+    from atgjax.studies.pose_fit import fit_positive_params, heldout_training_split
+    from atgjax.studies.pose_kernel import likelihood_form
+
+    lk, n_train = cfg["likelihood"], d.n_train
+    forms, reading = list(lk["forms"]), lk["reading"]
     method_name = functools.partial(_method_name, reading=reading)
+    obs = d.aspects[n_train:]
+    chunk = int(cfg["protocol"]["match_chunk"])
     # form -> (score_fn(params, one observation, memory) -> (A,), paper params, memory)
-    scorers = {form: likelihood_form(form, reading, aspects[:n_train], beta=lk["beta"], c_q=lk["c_q"], w_q=lk["w_q"])
+    scorers = {form: likelihood_form(form, reading, d.aspects[:n_train], beta=lk["beta"], c_q=lk["c_q"], w_q=lk["w_q"])
                for form in forms}
     scores, fitted_all = {}, {}
     for form in forms:
@@ -296,36 +340,50 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
         timings[f"matching_per_frame_{form}_s"] = _time_matching(score_fn, init, obs[0], memory)
     timings["matching_per_frame_s"] = timings[f"matching_per_frame_{lk['main']}_s"]
     timings["memory_aspects"] = n_train
+    if not cfg["fit"]["enabled"]:
+        return scores, fitted_all
+    fit = cfg["fit"]
+    same_obj = cfg["protocol"]["memory"] == "same_object"
+    qidx, tgt, allow_q = heldout_training_split(d.videos[:n_train], d.objects[:n_train], d.angles[:n_train], same_obj)
+    queries = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[d.aspects[i] for i in qidx])
+    for form in forms:
+        score_fn, init, memory = scorers[form]
+        t0 = time.perf_counter()
+        values, history = fit_positive_params(
+            score_fn, init, queries, memory, tgt, allow_q, ranges=_FIT_RANGES, steps=int(fit["steps"]),
+            learning_rate=float(fit["learning_rate"]), batch=int(fit["batch"]), seed=int(fit["seed"]) + int(cfg["seed"]))
+        timings[f"fit_{form}_s"] = time.perf_counter() - t0
+        fitted_all[form] = {**values, "loss_first": history["loss"][0] if history["loss"] else None,
+                            "loss_last_5_mean": float(np.mean(history["loss"][-5:])) if history["loss"] else None,
+                            "steps": int(fit["steps"]), "n_queries": int(len(qidx)), "history": history}
+        scores[method_name(form, True)] = _score_all(score_fn, values, obs, memory, chunk)
+    return scores, fitted_all
 
-    if cfg["fit"]["enabled"]:
-        fit = cfg["fit"]
-        qidx, tgt, allow_q = heldout_training_split(videos[:n_train], tr_obj, tr_ang, same_obj)
-        queries = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[aspects[i] for i in qidx])
-        for form in forms:
-            score_fn, init, memory = scorers[form]
-            t0 = time.perf_counter()
-            values, history = fit_positive_params(
-                score_fn, init, queries, memory, tgt, allow_q, ranges=_FIT_RANGES, steps=int(fit["steps"]),
-                learning_rate=float(fit["learning_rate"]), batch=int(fit["batch"]),
-                seed=int(fit["seed"]) + int(cfg["seed"]))
-            timings[f"fit_{form}_s"] = time.perf_counter() - t0
-            fitted_all[form] = {**values, "loss_first": history["loss"][0] if history["loss"] else None,
-                                "loss_last_5_mean": float(np.mean(history["loss"][-5:])) if history["loss"] else None,
-                                "steps": int(fit["steps"]), "n_queries": int(len(qidx)), "history": history}
-            scores[method_name(form, True)] = _score_all(score_fn, values, obs, memory, chunk)
+
+def _baseline_scores(cfg: dict, d: _Data, timings: dict) -> dict:
+    """(test, memory) scores of the baselines: global CNN descriptors (cosine) and depth alone (L2)."""
+    from atgjax.studies.pose_features import depth_descriptors, global_descriptors
 
     t0 = time.perf_counter()
-    bl = cfg["baselines"]
+    bl, n_train, scores = cfg["baselines"], d.n_train, {}
     if bl["global_cnn"]:
-        desc = global_descriptors(params, prepared, arch=fc["arch"], include_fc7=bool(bl["fc7"]))
-        for name, d in desc.items():
-            scores[f"global {name} NN (cosine)"] = d[n_train:] @ d[:n_train].T
+        desc = global_descriptors(d.params, d.prepared, arch=cfg["features"]["arch"], include_fc7=bool(bl["fc7"]))
+        for name, v in desc.items():
+            scores[f"global {name} NN (cosine)"] = v[n_train:] @ v[:n_train].T
     if bl["depth"]:
-        dd = depth_descriptors(prepared, int(bl["depth_size_px"]))
-        dist = np.linalg.norm(dd[n_train:, None, :] - dd[None, :n_train, :], axis=-1)
-        scores["depth-only NN (L2)"] = -dist
+        dd = depth_descriptors(d.prepared, int(bl["depth_size_px"]))
+        scores["depth-only NN (L2)"] = -np.linalg.norm(dd[n_train:, None, :] - dd[None, :n_train, :], axis=-1)
     timings["baselines_s"] = time.perf_counter() - t0
+    return scores
 
+
+def _evaluate(cfg: dict, d: _Data, scores: dict) -> tuple[dict, list, dict]:
+    """Per method: the MAP memory aspect of every test frame, its angle error and the summary statistics, plus
+    the chance reference. Returns (method -> summary, results.csv rows, method -> MAP indices)."""
+    n_train = d.n_train
+    tr_ang, te_ang = d.angles[:n_train], d.angles[n_train:]
+    tr_obj, te_obj = d.objects[:n_train], d.objects[n_train:]
+    allowed = d.allowed(cfg["protocol"]["memory"] == "same_object")
     methods, rows, per_method_idx = {}, [], {}
     for name, s in scores.items():
         idx, est = protocol.map_estimates(s, tr_ang, allowed)
@@ -334,52 +392,69 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
         summ["instance_accuracy"] = float(np.mean(tr_obj[idx] == te_obj))
         methods[name] = summ
         per_method_idx[name] = idx
-        for t in range(len(test)):
-            rows.append([name, test[t].name, te_obj[t], f"{te_ang[t]:.3f}", f"{est[t]:.3f}", f"{err[t]:.3f}",
-                         train[idx[t]].name, tr_obj[idx[t]]])
-    chance = protocol.chance_errors(te_ang, te_obj, tr_ang, tr_obj, seed=int(cfg["seed"]), draws=int(bl["chance_draws"]))
+        for t in range(len(d.test)):
+            rows.append([name, d.test[t].name, te_obj[t], f"{te_ang[t]:.3f}", f"{est[t]:.3f}", f"{err[t]:.3f}",
+                         d.train[idx[t]].name, tr_obj[idx[t]]])
+    chance = protocol.chance_errors(te_ang, te_obj, tr_ang, tr_obj, seed=int(cfg["seed"]),
+                                    draws=int(cfg["baselines"]["chance_draws"]))
     methods["chance (random same-object aspect)"] = protocol.summarize_errors(chance, te_obj)
+    return methods, rows, per_method_idx
 
+
+def _write_results_csv(path: Path, rows: list) -> None:
     buf = io.StringIO()
     writer = csv.writer(buf)
     writer.writerow(["method", "frame", "object", "true_angle_deg", "estimated_angle_deg", "error_deg",
                      "map_aspect", "map_object"])
     writer.writerows(rows)
-    atomic_write_text(out_dir / "results.csv", buf.getvalue())
+    atomic_write_text(path, buf.getvalue())
 
-    main = method_name(lk["main"], False)
+
+def _pictures(cfg: dict, d: _Data, methods: dict, per_method_idx: dict, out_dir: Path) -> dict:
+    """methods.png (every method beside the paper's Table I) and matches.png (test frames beside the main
+    method's MAP memory aspect, features drawn)."""
+    from atgjax.studies.pose_plots import plot_matches, plot_methods
+
+    n_train = d.n_train
+    tr_ang, te_ang = d.angles[:n_train], d.angles[n_train:]
+    main = _method_name(cfg["likelihood"]["main"], False, reading=cfg["likelihood"]["reading"])
     examples = []
     n_ex = int(cfg["output"]["n_match_examples"])
-    for t in np.linspace(0, len(test) - 1, num=min(n_ex, len(test))).astype(int):
+    for t in np.linspace(0, len(d.test) - 1, num=min(n_ex, len(d.test))).astype(int):
         m = int(per_method_idx[main][t])
-        ho, hm = feats[n_train + t], feats[m]
+        ho, hm = d.feats[n_train + t], d.feats[m]
         examples.append({
-            "obs_rgb": prepared[n_train + t].rgb, "obs_uv": ho.uv, "obs_level": ho.level, "obs_valid": ho.valid,
-            "obs_title": f"{test[t].name}: {te_ang[t]:.0f}°",
-            "mem_rgb": prepared[m].rgb, "mem_uv": hm.uv, "mem_level": hm.level, "mem_valid": hm.valid,
-            "mem_title": f"{train[m].name}: {tr_ang[m]:.0f}° (err {protocol.angular_error_deg(tr_ang[m], te_ang[t]):.0f}°)"})
-    pictures = {"methods": plot_methods(methods, out_dir / "methods.png", dataset_label=dataset_label),
-                "matches": plot_matches(examples, out_dir / "matches.png")}
-    timings["total_s"] = time.perf_counter() - t_start
+            "obs_rgb": d.prepared[n_train + t].rgb, "obs_uv": ho.uv, "obs_level": ho.level, "obs_valid": ho.valid,
+            "obs_title": f"{d.test[t].name}: {te_ang[t]:.0f}°",
+            "mem_rgb": d.prepared[m].rgb, "mem_uv": hm.uv, "mem_level": hm.level, "mem_valid": hm.valid,
+            "mem_title": f"{d.train[m].name}: {tr_ang[m]:.0f}° (err {protocol.angular_error_deg(tr_ang[m], te_ang[t]):.0f}°)"})
+    return {"methods": plot_methods(methods, out_dir / "methods.png", dataset_label=d.dataset_label),
+            "matches": plot_matches(examples, out_dir / "matches.png")}
 
+
+def _summary(cfg: dict, d: _Data, methods: dict, fitted_all: dict, timings: dict, pictures: dict) -> dict:
+    from atgjax.studies.pose_plots import PAPER_TABLE_I
+
+    lk, fc = cfg["likelihood"], cfg["features"]
+    reading = lk["reading"]
     parts = []
-    for form in forms:
-        m = methods[method_name(form, False)]
+    for form in lk["forms"]:
+        m = methods[_method_name(form, False, reading=reading)]
         label = f"{_FORMS[form]} ({_READINGS[reading]})" if form == "normalized" else _FORMS[form]
         txt = f"{label} {m['median_deg']:.1f}° / {m['mean_deg']:.1f}°"
         if form in fitted_all:
-            mf = methods[method_name(form, True)]
+            mf = methods[_method_name(form, True, reading=reading)]
             txt += f" (fitted: {mf['median_deg']:.1f}° / {mf['mean_deg']:.1f}°)"
         parts.append(txt)
-    headline = (f"pose estimation ({dataset_label}, {len(test)} test frames), median / mean error: "
+    headline = (f"pose estimation ({d.dataset_label}, {len(d.test)} test frames), median / mean error: "
                 + "; ".join(parts) + "; paper on real data 16.3° / 38.1°")
-    summary = {
+    return {
         "headline": headline,
-        "dataset": {"label": dataset_label, "source": cfg["data"]["source"], "n_memory": n_train,
-                    "n_test": len(test), "objects": sorted(set(objects.tolist())), "focal_px": focal,
-                    "near_symmetric": [o["object_id"] for o in (manifest or {}).get("objects", [])
+        "dataset": {"label": d.dataset_label, "source": cfg["data"]["source"], "n_memory": d.n_train,
+                    "n_test": len(d.test), "objects": sorted(set(d.objects.tolist())), "focal_px": d.focal,
+                    "near_symmetric": [o["object_id"] for o in (d.manifest or {}).get("objects", [])
                                        if o.get("near_symmetric")]},
-        "weights": identity,
+        "weights": d.identity,
         "protocol": {"memory": cfg["protocol"]["memory"], "train_videos": list(protocol.TRAIN_VIDEOS),
                      "test_videos": list(protocol.TEST_VIDEOS), "n_per_layer": list(fc["n_per_layer"]),
                      "location_descriptor": False},
@@ -387,8 +462,8 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
         "paper_table_i": {k: {"median_deg": v[0], "mean_deg": v[1]} for k, v in PAPER_TABLE_I.items()},
         "paper_note": "Table I numbers were measured by the paper's authors on the REAL Washington RGB-D dataset "
                       "with trained CaffeNet weights; they are listed for reference, not as a like-for-like comparison.",
-        "likelihood": {"paper": {**paper, "w_q": float(lk["w_q"])}, "reading": reading, "main": lk["main"],
-                       "fitted": fitted_all,
+        "likelihood": {"paper": {"beta": float(lk["beta"]), "c_q": float(lk["c_q"]), "w_q": float(lk["w_q"])},
+                       "reading": reading, "main": lk["main"], "fitted": fitted_all,
                        "fit_note": "fitted on training views only (30° queries vs 60° memory and back); "
                                    "no test frame used"},
         "timings": timings,
@@ -396,5 +471,3 @@ def run_from_config(config: dict, out_dir, *, feature_fn=None) -> dict:
         "pictures": pictures,
         "config": cfg,
     }
-    atomic_write_json(out_dir / "summary.json", summary)
-    return summary

@@ -174,16 +174,16 @@ def refine_offsets(policy: VVPolicy, demos, steps: int, learning_rate: float, si
     n_steps = sim.lcfg.move_steps if move_steps is None else move_steps
     if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
         raise ValueError(f"move_steps: expected an integer >= 1 or None, got {n_steps!r}")
-    cfg = sim.episode_config()
+    ae = sim.agent_episode()
     n_steps = int(n_steps)
-    move = (cfg.slide_act, n_steps, cfg.socket_site, cfg.pcfg.precision)
+    move = (tuple(int(i) for i in sim.slide_act), n_steps, ae.socket_site, sim.pcfg.precision)
     kfs = [demos[min(i, n_demos - 1)].keyframe(0) for i in range(n_worlds)]
     obs = jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *kfs)
     targets = np.asarray(bolt_position(sim.model, worlds.data), np.float32) + np.array(
-        [0.0, 0.0, cfg.approach_height_m], np.float32)
+        [0.0, 0.0, ae.approach_height_m], np.float32)
     used = np.arange(n_worlds) < n_demos
     weight = jnp.asarray(used, jnp.float32)
-    lr, gain = float(learning_rate), float(cfg.lcfg.gain)
+    lr, gain = float(learning_rate), float(sim.lcfg.gain)
     free = free_space_model(sim.mjx_model)
 
     def study_move(theta):

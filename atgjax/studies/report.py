@@ -71,13 +71,27 @@ def _frac(x) -> str:
 
 
 def render_report(summary: dict[str, Any]) -> str:
-    """Markdown text of report.md from a summary dict (as written to summary.json)."""
+    """Markdown text of report.md from a summary dict (as written to summary.json), section by section."""
+    lines: list[str] = []
+    for section in (_intro, _fig11, _per_pool, _shape_and_goals, _table2, _refine, _timings, _simplifications,
+                    _footer):
+        lines.extend(section(summary))
+    return "\n".join(lines)
+
+
+def _is_oracle(summary: dict[str, Any]) -> bool:
+    return ((summary.get("config") or {}).get("vision") or {}).get("features") == "oracle"
+
+
+def _n_pools(summary: dict[str, Any]) -> int:
+    return int(summary.get("n_pools") or 1)
+
+
+def _intro(summary: dict[str, Any]) -> list[str]:
     lines = ["# Socket placement: accuracy vs number of demonstrations (000 §IV-C, §IV-D)", ""]
-    vision = (summary.get("config") or {}).get("vision") or {}
-    oracle = vision.get("features") == "oracle"
-    if oracle:
-        lines.append(f"**DIAGNOSTIC run, not the paper's method: oracle features.** The CNN features are replaced "
-                     f"by fixed object points read from the simulator (perfectly re-identified, exact positions); "
+    if _is_oracle(summary):
+        lines.append("**DIAGNOSTIC run, not the paper's method: oracle features.** The CNN features are replaced "
+                     "by fixed object points read from the simulator (perfectly re-identified, exact positions); "
                      "demonstrations, distillation, "
                      "aspect matching, the a_VV loop, physics and seating are the study's own.")
         lines.append("")
@@ -87,7 +101,7 @@ def render_report(summary: dict[str, Any]) -> str:
     lines.append(f"Trials per ATG: {summary.get('n_trials')} (the paper's grid: {summary.get('grid_is_paper')}). "
                  f"Success: socket error ≤ {_mm(thr)} mm ({summary.get('success_threshold_source', '')}).")
     lines.append("")
-    n_pools = int(summary.get("n_pools") or 1)
+    n_pools = _n_pools(summary)
     seeds = summary.get("pool_seeds") or []
     if n_pools > 1:
         lines.append(f"Demonstration pools: {n_pools} (independent pools, demonstration seeds {seeds[0]}..{seeds[-1]}). "
@@ -98,8 +112,17 @@ def render_report(summary: dict[str, Any]) -> str:
         lines.append(f"Demonstration pools: 1 (demonstration seed {seeds[0] if seeds else '-'}; "
                      "`--set demos.n_pools=P` repeats the study over P independently drawn pools for error bars).")
     lines.append("")
-    lines.append("## Fig. 11 analogue: socket position error per number of demonstrations")
-    lines.append("")
+    return lines
+
+
+def _fig11(summary: dict[str, Any]) -> list[str]:
+    lines = ["## Fig. 11 analogue: socket position error per number of demonstrations", ""]
+    pictures = summary.get("pictures") or {}
+    if pictures.get("accuracy"):
+        lines.extend([f"![socket error vs number of demonstrations]({pictures['accuracy']})", ""])
+    if pictures.get("features"):
+        lines.extend([f"Selected tool features of the n = 1, 2, 5 ATGs on the first demonstration's view: "
+                      f"![selected tool features]({pictures['features']})", ""])
     lines.append("The error is the paper's Fig. 11 metric: the socket after the (closed-loop) a_VV, before seating. "
                  "Mated = seated at the end (simulator truth), after the seating a_RP and its structural search; "
                  "'search needed' = the socket rested on something after the drop; 'robot says seated' = the "
@@ -117,21 +140,29 @@ def render_report(summary: dict[str, Any]) -> str:
                          f"{_frac(s.get('search_needed_fraction'))} | {s.get('reported_seated', '-')} "
                          f"({s.get('false_seated_reports', '-')}) | "
                          f"{head_s} | {_frac(s.get('a_vv_executed_fraction'))} | {_frac(s.get('mean_iterations'))} |")
-    if n_pools > 1:
-        lines.append("")
-        lines.append("Per demonstration pool (mean error, mm):")
-        lines.append("")
-        lines.append("| curve | n demos | " + " | ".join(f"pool {p}" for p in range(n_pools)) + " | std over pools |")
-        lines.append("| --- | --- | " + " | ".join("---" for _ in range(n_pools)) + " | --- |")
-        for label, key in (("ATG", "per_n_demos"), ("ATG + optax-refined offsets", "refined_per_n_demos")):
-            for n, s in sorted((summary.get(key) or {}).items(), key=lambda kv: int(kv[0])):
-                per = s.get("per_pool_mean_error_m")
-                if per is None:
-                    continue
-                lines.append(f"| {label} | {n} | " + " | ".join(_mm(v) for v in per)
-                             + f" | {_mm(s.get('pool_std_of_mean_error_m'))} |")
+    return lines
+
+
+def _per_pool(summary: dict[str, Any]) -> list[str]:
+    n_pools = _n_pools(summary)
+    if n_pools <= 1:
+        return []
+    lines = ["", "Per demonstration pool (mean error, mm):", ""]
+    lines.append("| curve | n demos | " + " | ".join(f"pool {p}" for p in range(n_pools)) + " | std over pools |")
+    lines.append("| --- | --- | " + " | ".join("---" for _ in range(n_pools)) + " | --- |")
+    for label, key in (("ATG", "per_n_demos"), ("ATG + optax-refined offsets", "refined_per_n_demos")):
+        for n, s in sorted((summary.get(key) or {}).items(), key=lambda kv: int(kv[0])):
+            per = s.get("per_pool_mean_error_m")
+            if per is None:
+                continue
+            lines.append(f"| {label} | {n} | " + " | ".join(_mm(v) for v in per)
+                         + f" | {_mm(s.get('pool_std_of_mean_error_m'))} |")
+    return lines
+
+
+def _shape_and_goals(summary: dict[str, Any]) -> list[str]:
     shape = summary.get("fig11_shape") or {}
-    lines.append("")
+    lines = [""]
     lines.append(f"Paper (Fig. 11): {PAPER_FIG11_SHAPE}. Ours: error(n=1) / mean error(n≥2) = "
                  f"{shape.get('drop_ratio') if shape.get('drop_ratio') is None else round(shape['drop_ratio'], 2)}, "
                  f"spread over n≥2 = "
@@ -143,9 +174,13 @@ def render_report(summary: dict[str, Any]) -> str:
         lines.append("Goals (issue 14): " + "; ".join(f"{k}: {'met' if v['met'] else 'NOT met'} ({v['value']})"
                                                      for k, v in goals.items()) + ".")
     lines.append("")
+    return lines
+
+
+def _table2(summary: dict[str, Any]) -> list[str]:
+    n_pools = _n_pools(summary)
     t2 = summary.get("table2") or {}
-    lines.append("## Table II analogue: distilled vs single-demonstration ATGs")
-    lines.append("")
+    lines = ["## Table II analogue: distilled vs single-demonstration ATGs", ""]
     lines.append(f"| ATG | ours (simulation, grid trials{f', summed over {n_pools} pools' if n_pools > 1 else ''}) "
                  "| paper (Robonaut-2) |")
     lines.append("| --- | --- | --- |")
@@ -156,7 +191,7 @@ def render_report(summary: dict[str, Any]) -> str:
         ours_s = "-" if not ours else f"{ours['successes']}/{ours['trials']} = {ours['rate']:.3f}"
         lines.append(f"| {label} | {ours_s} | {paper['successes']}/{paper['trials']} = {paper['rate']:.3f} |")
     lines.append("")
-    if oracle:
+    if _is_oracle(summary):
         lines.append("With oracle features the perception is perfect: what remains is the "
                      "ATG loop's own error (feature-pair selection, offsets, the controller and the physics).")
     else:
@@ -169,36 +204,44 @@ def render_report(summary: dict[str, Any]) -> str:
                      "The diagnostic run with oracle features (`configs/socket_placement_oracle.yaml`) shows "
                      "what the rest of the loop achieves when features are re-found perfectly.")
     lines.append("")
+    return lines
+
+
+def _refine(summary: dict[str, Any]) -> list[str]:
     ref = summary.get("refine") or {}
-    if ref:
-        lines.append("## Beyond the paper: offsets refined by gradient descent on the demonstrations")
-        lines.append("")
-        lines.append(ref.get("note", ""))
-        lines.append("")
+    if not ref:
+        return []
+    return ["## Beyond the paper: offsets refined by gradient descent on the demonstrations", "",
+            ref.get("note", ""), ""]
+
+
+def _timings(summary: dict[str, Any]) -> list[str]:
     timings = summary.get("timings_s") or {}
-    if timings:
-        lines.append("## Timings")
+    if not timings:
+        return []
+    lines = ["## Timings", ""]
+    if summary.get("resumed_trials"):
+        lines.append(f"This invocation resumed {summary['resumed_trials']} finished trial rows (their sweep "
+                     "time is not in these timings).")
         lines.append("")
-        if summary.get("resumed_trials"):
-            lines.append(f"This invocation resumed {summary['resumed_trials']} finished trial rows (their sweep "
-                         "time is not in these timings).")
-            lines.append("")
-        lines.append("| stage | seconds |")
-        lines.append("| --- | --- |")
-        for k, v in timings.items():
-            lines.append(f"| {k} | {v:.1f} |")
-        lines.append("")
-    simp = summary.get("simplifications") or []
-    if simp:
-        lines.append("## What is simplified")
-        lines.append("")
-        lines.extend(f"- {s}" for s in simp)
-        lines.append("")
-    weights = summary.get("weights") or {}
-    lines.append(f"Weights: {weights.get('source')} (arch {weights.get('arch')}, trained: {weights.get('trained')}, "
-                 f"sha256 {str(weights.get('sha256'))[:16]}…). Git: {summary.get('git_sha')}.")
+    lines.append("| stage | seconds |")
+    lines.append("| --- | --- |")
+    lines.extend(f"| {k} | {v:.1f} |" for k, v in timings.items())
     lines.append("")
-    return "\n".join(lines)
+    return lines
+
+
+def _simplifications(summary: dict[str, Any]) -> list[str]:
+    simp = summary.get("simplifications") or []
+    if not simp:
+        return []
+    return ["## What is simplified", "", *(f"- {s}" for s in simp), ""]
+
+
+def _footer(summary: dict[str, Any]) -> list[str]:
+    weights = summary.get("weights") or {}
+    return [f"Weights: {weights.get('source')} (arch {weights.get('arch')}, trained: {weights.get('trained')}, "
+            f"sha256 {str(weights.get('sha256'))[:16]}…). Git: {summary.get('git_sha')}.", ""]
 
 
 def write_report(summary: dict[str, Any], path: str | Path) -> Path:

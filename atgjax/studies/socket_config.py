@@ -12,12 +12,23 @@ from typing import Any
 
 import numpy as np
 
+from atgjax.learn.distill import STABILITY_TOL_M
 from atgjax.studies import grid as _grid
 from atgjax.utils.config import ConfigError, deep_merge
 
 
 def default_config() -> dict[str, Any]:
-    """The full study as the paper sets it (000 §IV-D), with the CPU-budget choices documented inline."""
+    """The full study as the paper sets it (000 §IV-D), with the CPU-budget choices documented inline.
+
+    The perception, loop and search numbers are read from the runtime's own config objects
+    (`PerceptionConfig`, `LoopConfig`, `SearchConfig` defaults), so they exist once; `perception_config`,
+    `loop_config` and `search_config` turn a resolved config back into those objects.
+    """
+    from atgjax.actions.search import SearchConfig
+    from atgjax.perception.observe import PerceptionConfig
+    from atgjax.studies.pipeline import LoopConfig
+
+    P, L, S = PerceptionConfig(), LoopConfig(), SearchConfig()
     return {
         "experiment": "socket_placement",
         "seed": 0,  # master seed: RANSAC keys, structural search noise, trial subsets
@@ -45,55 +56,54 @@ def default_config() -> dict[str, Any]:
             "press_m": 0.003,  # the demonstrated seating drop aims this far below the seated height
         },
         "camera": {
-            "name": "overhead",  # fixed camera of the scene looking down at the bolt platform
+            "name": P.camera,  # fixed camera of the scene looking down at the bolt platform ("overhead")
             "fovy_deg": 30.0,  # narrower than the scene's 40 deg: ~3 mm per pixel at the ratchet at 99 px
-            "width_px": 99,  # observation size (AlexNet input); 99 keeps the CPU run within budget
-            "height_px": 99,
+            "width_px": P.width,  # observation size (AlexNet input); 99 keeps the CPU run within budget
+            "height_px": P.height,
         },
         "vision": {
-            "arch": "caffenet",
+            "arch": P.arch,
             "weights": None,  # null = the embedded/bundled weights resolved by atgjax.vision.resolve_weights
             # N5, N4, N3. The papers use (3, 3, 3) with trained weights. With the embedded UNTRAINED weights the
             # conv4/conv3 tuples do not repeat across scenes (measured: no pair re-found), conv5 tuples do, so
             # the default traces 8 conv5 features; pass [3, 3, 3] together with a trained weights file.
-            "n_per_layer": [8, 0, 0],
+            "n_per_layer": list(P.n_per_layer),  # [8, 0, 0]
             # "cnn" (the paper's features) or "oracle": a DIAGNOSTIC that replaces the CNN features by fixed
             # object points read from the simulator (perfect re-identification; atgjax.perception
             # .ORACLE_POINTS), so the ATG loop's own accuracy can be told apart from the perception's.
-            "features": "cnn",
+            "features": P.features,  # "cnn"
             # CNN matmul/conv precision: "highest" (float32; a GPU reproduces the CPU's feature choices) or
             # "default" (TF32 on recent NVIDIA GPUs: faster, but top-N filter choices can flip).
-            "precision": "highest",
+            "precision": P.precision,  # "highest"
         },
         "clusters": {
-            "max_clusters": 2,  # tool-in-hand and bolt platform (largest first)
-            "distance_m": 0.03,  # Euclidean clustering neighbour distance: merges palm + ratchet (2.1 cm step)
-            "ransac_iters": 64,
-            "ransac_threshold_m": 0.005,
-            "dilate_px": 2,  # mask dilation (001 §III-A: keep the boundary)
+            "max_clusters": P.max_clusters,  # 2: tool-in-hand and bolt platform (largest first)
+            "distance_m": P.cluster_distance_m,  # 0.03 m neighbour distance: merges palm + ratchet (2.1 cm step)
+            "ransac_iters": P.ransac_iters,
+            "ransac_threshold_m": P.ransac_threshold_m,
+            "dilate_px": P.dilate_px,  # mask dilation (001 §III-A: keep the boundary)
+            "min_cluster_px": P.min_cluster_px,  # smaller clusters are dropped
         },
         "action": {
             "n_pairs": 5,  # a_VV: top-N (tool feature, target feature) pairs kept (000 §III-C2)
-            "stability_tol_m": 0.05,  # a tool feature is "held rigidly" if it moves less than this in the hand
+            "stability_tol_m": STABILITY_TOL_M,  # a tool feature is "held rigidly" if it moves less than this in the hand
         },
         "controller": {
             # The closed-loop a_VV (000 §III-A5: "executed multiple times with updated visual feature locations on
             # the grasped object until convergence"): at most max_iterations executions, each with a fresh
-            # observation, stopping once the commanded translation is shorter than converged_m.
-            # "agent": the agent loop (atgjax.agent: observe -> Bayes filter -> planner -> a_VV / a_RP in closed
-            # form -> physics, every step); "fused": the earlier fixed-phase a_VV loop (atgjax.studies.pipeline.
-            # episode), kept as the reference the agent is compared with.
-            "loop": "agent",
-            "max_iterations": 4,
-            "converged_m": 0.001,
-            "gain": 1.0,  # fraction of the solved correction applied per iteration
-            "move_steps": 50,  # physics steps (5 ms) per hand move; every rollout has this length (one compile)
-            "seat_rollouts": 2,  # rollouts of move_steps for the seating a_RP drop
+            # observation, stopping once the commanded translation is shorter than converged_m. Trials run on the
+            # agent loop (atgjax.agent: observe -> Bayes filter -> planner -> a_VV / a_RP in closed form -> physics).
+            "max_iterations": L.max_iterations,  # 4
+            "converged_m": L.converged_m,  # 0.001
+            "gain": L.gain,  # fraction of the solved correction applied per iteration
+            "move_steps": L.move_steps,  # physics steps (5 ms) per hand move; every rollout has this length
+            "seat_rollouts": L.seat_rollouts,  # rollouts of move_steps for the seating a_RP drop
+            "settle_steps": L.settle_steps,  # physics steps settling a new world's grasp before the first view
             # How an a_VV combines its pairs' translations: "mean" (φ_V's least-squares minimiser), "median", or
             # "consensus" (the largest group of pairs agreeing within consensus_m, averaged: a feature re-found on
-            # another part of the object is outvoted); see atgjax.studies.pipeline.combine_pair_moves.
-            "combine": "consensus",
-            "consensus_m": 0.005,
+            # another part of the object is outvoted); see atgjax.actions.translation.combine_pair_moves.
+            "combine": L.combine,  # "consensus"
+            "consensus_m": L.consensus_m,
         },
         # The mating a_RP's structural search (000 §III-A5, §IV-A; atgjax.actions.search): after the demonstrated
         # drop, if the wrist load says the socket rests on something, a spiral in the bolt's plane with a
@@ -101,20 +111,20 @@ def default_config() -> dict[str, Any]:
         # (the robot's own verdict, reported beside the simulator's truth).
         "search": {
             "enabled": True,
-            "radius_m": 0.006,  # spiral radius
-            "pitch_m": 0.0015,  # between turns (the socket's radial clearance is 1.0 mm)
-            "step_m": 0.001,  # along the spiral per control tick
-            "press_n": 4.0,  # contact load held while searching
-            "block_n": 3.0,  # load after the drop above which the socket rests on something
-            "drop_m": 0.005,  # fall below the search's highest point that means "dropped in"
-            "wiggle_m": 0.003,  # the seating check's sideways probe
-            "wiggle_n": 4.5,  # ... seated when the load along the probe exceeds this (measured: seated 5.6-17 N, a socket resting tilted on the bolt top 2-3.7 N)
-            "control_every": 5,  # physics steps per control tick
+            "radius_m": S.radius_m,  # spiral radius
+            "pitch_m": S.pitch_m,  # between turns (the socket's radial clearance is 1.0 mm)
+            "step_m": S.step_m,  # along the spiral per control tick
+            "press_n": S.press_n,  # contact load held while searching
+            "block_n": S.block_n,  # load after the drop above which the socket rests on something
+            "drop_m": S.drop_m,  # fall below the search's highest point that means "dropped in"
+            "wiggle_m": S.wiggle_m,  # the seating check's sideways probe
+            "wiggle_n": S.wiggle_n,  # 4.5 N: seated when the load along the probe exceeds this (measured: seated 5.6-17 N, a socket resting tilted on the bolt top 2-3.7 N)
+            "control_every": S.control_every,  # physics steps per control tick
         },
         "metric": {
             # Success = seated: socket tip within this of its seated pose (scene radial clearance 1.0 mm
             # + 1.0 mm contact / weld compliance).
-            "seated_tol_m": 0.002,
+            "seated_tol_m": L.seated_tol_m,  # 0.002
         },
         "refine": {
             "enabled": True,  # beyond the paper: refine distilled a_VV offsets with optax on demo data only
@@ -184,8 +194,6 @@ def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
         raise ConfigError(f"vision.precision: expected 'highest' or 'default', got {cfg['vision']['precision']!r}")
     if int(cfg["controller"]["max_iterations"]) < 1:
         raise ConfigError(f"controller.max_iterations: expected >= 1, got {cfg['controller']['max_iterations']}")
-    if cfg["controller"]["loop"] not in ("agent", "fused"):
-        raise ConfigError(f"controller.loop: expected 'agent' or 'fused', got {cfg['controller']['loop']!r}")
     if cfg["controller"]["combine"] not in ("mean", "median", "consensus"):
         raise ConfigError(f"controller.combine: expected 'mean', 'median' or 'consensus', got {cfg['controller']['combine']!r}")
     if not float(cfg["controller"]["consensus_m"]) > 0:
@@ -224,6 +232,30 @@ def search_config(cfg: dict[str, Any]):
         raise ConfigError(" ".join(str(exc).split())) from None
 
 
+def perception_config(cfg: dict[str, Any]):
+    """The `atgjax.perception.PerceptionConfig` of a resolved config (camera, vision and clusters sections)."""
+    from atgjax.perception.observe import PerceptionConfig
+
+    cam, v, cl = cfg["camera"], cfg["vision"], cfg["clusters"]
+    return PerceptionConfig(camera=cam["name"], width=int(cam["width_px"]), height=int(cam["height_px"]),
+                            n_per_layer=tuple(int(n) for n in v["n_per_layer"]), arch=v["arch"],
+                            max_clusters=int(cl["max_clusters"]), cluster_distance_m=float(cl["distance_m"]),
+                            ransac_iters=int(cl["ransac_iters"]), ransac_threshold_m=float(cl["ransac_threshold_m"]),
+                            dilate_px=int(cl["dilate_px"]), min_cluster_px=int(cl["min_cluster_px"]),
+                            precision=str(v["precision"]), features=str(v["features"]))
+
+
+def loop_config(cfg: dict[str, Any]):
+    """The `atgjax.studies.pipeline.LoopConfig` of a resolved config (controller, metric and search sections)."""
+    from atgjax.studies.pipeline import LoopConfig
+
+    ct = cfg["controller"]
+    return LoopConfig(max_iterations=int(ct["max_iterations"]), settle_steps=int(ct["settle_steps"]),
+                      converged_m=float(ct["converged_m"]), gain=float(ct["gain"]), move_steps=int(ct["move_steps"]),
+                      seat_rollouts=int(ct["seat_rollouts"]), seated_tol_m=float(cfg["metric"]["seated_tol_m"]),
+                      combine=str(ct["combine"]), consensus_m=float(ct["consensus_m"]), search=search_config(cfg))
+
+
 def _check_ranges(cfg: dict[str, Any]) -> None:
     """Ranges of the numeric keys the study uses as sizes, counts, tolerances and seeds (types are checked by the
     strict merge against the defaults)."""
@@ -250,12 +282,14 @@ def _check_ranges(cfg: dict[str, Any]) -> None:
     need(c["ransac_iters"] >= 1, "clusters.ransac_iters", ">= 1")
     need(c["ransac_threshold_m"] > 0, "clusters.ransac_threshold_m", "> 0 metres")
     need(c["dilate_px"] >= 0, "clusters.dilate_px", ">= 0 pixels")
+    need(c["min_cluster_px"] >= 1, "clusters.min_cluster_px", ">= 1 pixels")
     need(cfg["action"]["stability_tol_m"] > 0, "action.stability_tol_m", "> 0 metres")
     k = cfg["controller"]
     need(k["converged_m"] > 0, "controller.converged_m", "> 0 metres")
     need(k["gain"] > 0, "controller.gain", "> 0")
     need(k["move_steps"] >= 1, "controller.move_steps", ">= 1 physics steps")
     need(k["seat_rollouts"] >= 1, "controller.seat_rollouts", ">= 1")
+    need(k["settle_steps"] >= 0, "controller.settle_steps", ">= 0 physics steps")
     need(cfg["metric"]["seated_tol_m"] > 0, "metric.seated_tol_m", "> 0 metres")
     r = cfg["refine"]
     need(r["steps"] >= 0, "refine.steps", ">= 0")

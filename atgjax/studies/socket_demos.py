@@ -21,6 +21,7 @@ import numpy as np
 from atgjax.aspects import AspectBank
 from atgjax.graph import shortest_path
 from atgjax.learn import Demonstration, Step, build_atg
+from atgjax.learn.distill import STABILITY_TOL_M
 from atgjax.sim.render import camera_intrinsics
 from atgjax.sim.scenes import DIMENSIONS
 from atgjax.sim.sensors import ROBOT_FRAMES
@@ -83,7 +84,7 @@ def record_demonstrations(sim, perturbations: np.ndarray, batch: int, approach_h
     return demos, view_arrays
 
 
-def learn_policy(demos: list[Demonstration], n_pairs: int, bank_capacity: int, stability_tol_m: float = 0.05):
+def learn_policy(demos: list[Demonstration], n_pairs: int, bank_capacity: int, stability_tol_m: float = STABILITY_TOL_M):
     """The a_VV policy of the ATG built from `demos` (one: single-demonstration ATG; several: distilled).
 
     The ATG is built by `atgjax.learn.build_atg` (tool, target and interaction aspects, the paired a_VV edges,

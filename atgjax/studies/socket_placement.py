@@ -4,8 +4,8 @@
 
 Stages (a progress line each): set-up → per demonstration pool (`demos.n_pools`, seed `demos.seed + p`):
 scripted demonstrations → ATGs for n = 1..5 (+ single from demo 2) → optional optax refinement on the
-demonstrations → the sweep: per chunk of trials ONE fused program over trials x (pools x variants) ATGs
-(observe, shared by all ATGs → the a_VV loop + seating per ATG) → results.csv / summary.json / plots /
+demonstrations → the sweep: per chunk of trials ONE jitted program over trials x (pools x variants) ATGs
+(the agent loop per trial and ATG: observe → filter → plan → a_VV repeats → seating a_RP) → results.csv / summary.json / plots /
 report.md. Finished trials are written after every chunk; a restart with the same config resumes
 (`atgjax.studies.results`). With one pool (the default) the results are those of the single-pool study.
 """
@@ -23,7 +23,8 @@ import numpy as np
 
 from atgjax.studies import grid as grid_mod
 from atgjax.studies import results as res
-from atgjax.studies.socket_config import config_fingerprint, default_config, resolve_config, search_config
+from atgjax.studies.socket_config import (config_fingerprint, default_config, loop_config, perception_config,
+                                          resolve_config)
 from atgjax.utils.io import atomic_write_json
 from atgjax.utils.provenance import git_sha
 
@@ -47,8 +48,8 @@ def _versions() -> dict[str, str]:
 def build_sim(cfg: dict[str, Any]):
     """The scene, weights and `SocketSim` of a resolved config. Returns (sim, weights identity)."""
     from atgjax.sim.scenes import build_model, name_id
-    from atgjax.perception import PerceptionConfig, perception_params
-    from atgjax.studies.pipeline import LoopConfig, SocketSim
+    from atgjax.perception import perception_params
+    from atgjax.studies.pipeline import SocketSim
     from atgjax.vision import resolve_weights
 
     model = build_model(cfg["scene"]["name"])
@@ -56,18 +57,7 @@ def build_sim(cfg: dict[str, Any]):
     if cam.get("fovy_deg") is not None:  # a narrower view of the same fixed camera (documented in the config)
         model.cam_fovy[name_id(model, "camera", cam["name"])] = float(cam["fovy_deg"])
     params, identity = resolve_weights(cfg["vision"]["weights"], cfg["vision"]["arch"], include_fc=False)
-    cl = cfg["clusters"]
-    pcfg = PerceptionConfig(camera=cam["name"], width=int(cam["width_px"]), height=int(cam["height_px"]),
-                            n_per_layer=tuple(int(n) for n in cfg["vision"]["n_per_layer"]), arch=cfg["vision"]["arch"],
-                            max_clusters=int(cl["max_clusters"]), cluster_distance_m=float(cl["distance_m"]),
-                            ransac_iters=int(cl["ransac_iters"]), ransac_threshold_m=float(cl["ransac_threshold_m"]),
-                            dilate_px=int(cl["dilate_px"]), precision=str(cfg["vision"]["precision"]),
-                            features=str(cfg["vision"]["features"]))
-    ct = cfg["controller"]
-    lcfg = LoopConfig(max_iterations=int(ct["max_iterations"]), converged_m=float(ct["converged_m"]),
-                      gain=float(ct["gain"]), move_steps=int(ct["move_steps"]), seat_rollouts=int(ct["seat_rollouts"]),
-                      seated_tol_m=float(cfg["metric"]["seated_tol_m"]), combine=str(ct["combine"]),
-                      consensus_m=float(ct["consensus_m"]), search=search_config(cfg))
+    pcfg, lcfg = perception_config(cfg), loop_config(cfg)
     sim = SocketSim(model, perception_params(model, params), pcfg, lcfg, seed=int(cfg["seed"]))
     sim.approach_height_m = float(cfg["demos"]["approach_height_m"])
     return sim, identity
@@ -107,11 +97,11 @@ def _learn_pool(cfg, demos, demo_views, variants, head_geoms, log) -> tuple[dict
     return policies, atg_info
 
 
-def _sweep_calls(sim, pools, jobs, pools_per_call, loop: str = "agent") -> list[tuple[list[int], Any]]:
+def _sweep_calls(sim, pools, jobs, pools_per_call) -> list[tuple[list[int], Any]]:
     """Group the jobs (pool, variant key, csv variant, n) into sweep calls of `pools_per_call` pools each
     (None: every pool in one call). Every call gets the same ATG count (the widest group; narrower ones are
     padded with repeats of their last ATG, whose output columns are never read), so all calls share one
-    compiled program. Returns [(job indices of the call's leading columns, EpisodeStatic)]."""
+    compiled program. Returns [(job indices of the call's leading columns, AgentStatic)]."""
     n_pools = len(pools)
     g = n_pools if pools_per_call is None else min(int(pools_per_call), n_pools)
     groups = [[a for a, j in enumerate(jobs) if start <= j[0] < start + g] for start in range(0, n_pools, g)]
@@ -127,7 +117,7 @@ def _sweep_calls(sim, pools, jobs, pools_per_call, loop: str = "agent") -> list[
                                       seat_offset=jnp.zeros_like(learned[0].seat_offset))
             pols = [idle] * len(pols)
         padded = pols + [pols[-1]] * (width - len(pols))
-        calls.append((js, sim.agent_static(padded) if loop == "agent" else sim.episode_static(padded)))
+        calls.append((js, sim.agent_static(padded)))
     return calls
 
 
@@ -138,11 +128,8 @@ def run_from_config(config: dict[str, Any], out_dir) -> dict[str, Any]:
 
 
 def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
-    from atgjax.sim.truth import socket_head_geom_ids
-    from atgjax.studies import plots, report
-    from atgjax.studies.refine import refine_offsets
-    from atgjax.studies.socket_demos import record_demonstrations
-
+    """The study of a resolved config into `out_dir`, stage by stage: set-up → per demonstration pool, record →
+    learn (→ refine) → sweep → summarise → pictures and report. Returns the summary."""
     from atgjax.utils.jaxsetup import enable_compilation_cache
 
     import jax
@@ -151,73 +138,87 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
         enable_compilation_cache()
     t0 = time.perf_counter()
     verbose = bool(cfg["run"]["progress"])
+
+    def log(msg: str) -> None:
+        _log(msg, t0, verbose)
+
     timings: dict[str, float] = {}
     out_dir.mkdir(parents=True, exist_ok=True)
     store = res.TrialStore(out_dir, config_fingerprint(cfg), resume=bool(cfg["run"]["resume"]))
-    _log(f"set-up (resumed {store.resumed} finished trials)", t0, verbose)
+    log(f"set-up (resumed {store.resumed} finished trials)")
     sim, identity = build_sim(cfg)
-    chunk = int(cfg["run"]["chunk_trials"])
     g = cfg["grid"]
     full_grid = grid_mod.paper_grid(g["r_xy_m"], g["r_theta_rad"], g["b_xy_m"])
     trials = grid_mod.select_trials(full_grid, g["max_trials"], seed=int(cfg["seed"]))
     timings["setup_s"] = time.perf_counter() - t0
-
-    # --- demonstrations (never the test grid) and the ATGs learned from them, per demonstration pool:
-    # pool p draws its own demonstrations with seed demos.seed + p (pool 0 is the study's single pool).
-    dc = cfg["demos"]
-    n_pools = int(dc["n_pools"])
-    pair = [int(i) for i in dc["table2_pair"]]
-    head_geoms = socket_head_geom_ids(sim.model)
-    pools: list[dict[str, Any]] = []
-    timings["demonstrations_s"] = 0.0
-    if cfg["refine"]["enabled"]:
-        timings["refine_s"] = 0.0
-    for p in range(n_pools):
-        t = time.perf_counter()
-        demo_perts = grid_mod.sample_demo_perturbations(int(dc["pool_size"]), int(dc["seed"]) + p, dc["r_xy_radius_m"],
-                                                        dc["r_theta_range_rad"], dc["b_xy_radius_m"])
-        _log(f"pool {p}/{n_pools}: recording {len(demo_perts)} scripted demonstrations", t0, verbose)
-        demos, demo_views = record_demonstrations(sim, demo_perts, max(chunk, len(demo_perts)),
-                                                  float(dc["approach_height_m"]), float(dc["press_m"]))
-        timings["demonstrations_s"] += time.perf_counter() - t
-        variants: dict[str, tuple[str, list[int]]] = {}  # variant key -> (csv variant, demo indices)
-        for n in dc["n_demos"]:
-            variants[f"n{n}"] = (res.MAIN_VARIANT, list(range(n)))
-        variants["single_b"] = ("single_demo2", [pair[1]])
-        if pair != [0, 1]:
-            variants["single_a"] = ("single_demo1", [pair[0]])
-            variants["distilled_ab"] = ("distilled_pair", pair)
-        policies, atg_info = _learn_pool(cfg, demos, demo_views, variants, head_geoms,
-                                         lambda msg: _log(f"pool {p}: {msg}", t0, verbose))
-        if cfg["refine"]["enabled"]:
-            t = time.perf_counter()
-            rc = cfg["refine"]
-            # each demonstration's own start world (never the test grid), as recorded: same batch, same compile
-            demo_worlds = sim.make(_pad(demo_perts, max(chunk, len(demo_perts))))
-            for n in rc["n_demos"]:
-                base = policies.get(f"n{n}")
-                if base is None:
-                    continue
-                pol, info = refine_offsets(base, demos[:n], int(rc["steps"]), float(rc["learning_rate"]), sim,
-                                           demo_worlds, rc["move_steps"])
-                policies[f"refined_n{n}"] = pol
-                variants[f"refined_n{n}"] = ("refined", list(range(n)))
-                atg_info[f"refined_n{n}"] = {"demos": list(range(n)), "learned": True, **info}
-            timings["refine_s"] += time.perf_counter() - t
-        pools.append({"perturbations": demo_perts, "views": demo_views, "variants": variants,
-                      "policies": policies, "atg_info": atg_info})
-    atg_info, demo_views = pools[0]["atg_info"], pools[0]["views"]
-
-    # --- the sweep: one fused jitted program per chunk of trials (observe -> every ATG's a_VV loop -> seat),
-    # vmapped over trials and the ATGs of every pool (pools x variants), the trial axis sharded over devices;
-    # finished chunks are stored (resume).
+    pools = [_pool(cfg, sim, p, timings, log) for p in range(int(cfg["demos"]["n_pools"]))]
     t = time.perf_counter()
+    _sweep(cfg, sim, pools, full_grid, trials, store, log)
+    timings["sweep_s"] = time.perf_counter() - t
+    timings.update({f"stage_{k}": v for k, v in sim.timings.items()})
+    summary = _summarise(cfg, pools, store, full_grid, trials, identity)
+    summary["timings_s"] = {**timings, "total_s": time.perf_counter() - t0}
+    _write_outputs(summary, pools, out_dir)
+    log(f"done: {summary['headline']}")
+    return summary
+
+
+def _variants(dc: dict[str, Any]) -> dict[str, tuple[str, list[int]]]:
+    """The ATGs a pool learns: variant key -> (csv variant, demonstration indices)."""
+    pair = [int(i) for i in dc["table2_pair"]]
+    variants = {f"n{n}": (res.MAIN_VARIANT, list(range(n))) for n in dc["n_demos"]}
+    variants["single_b"] = ("single_demo2", [pair[1]])
+    if pair != [0, 1]:
+        variants["single_a"] = ("single_demo1", [pair[0]])
+        variants["distilled_ab"] = ("distilled_pair", pair)
+    return variants
+
+
+def _pool(cfg: dict[str, Any], sim, p: int, timings: dict[str, float], log) -> dict[str, Any]:
+    """Demonstration pool p (never the test grid): its scripted demonstrations (seed demos.seed + p), the ATGs
+    learned from them and, when enabled, their refined offsets."""
+    from atgjax.sim.truth import socket_head_geom_ids
+    from atgjax.studies.refine import refine_offsets
+    from atgjax.studies.socket_demos import record_demonstrations
+
+    dc, chunk = cfg["demos"], int(cfg["run"]["chunk_trials"])
+    t = time.perf_counter()
+    perts = grid_mod.sample_demo_perturbations(int(dc["pool_size"]), int(dc["seed"]) + p, dc["r_xy_radius_m"],
+                                               dc["r_theta_range_rad"], dc["b_xy_radius_m"])
+    log(f"pool {p}/{dc['n_pools']}: recording {len(perts)} scripted demonstrations")
+    demos, views = record_demonstrations(sim, perts, max(chunk, len(perts)), float(dc["approach_height_m"]),
+                                         float(dc["press_m"]))
+    timings["demonstrations_s"] = timings.get("demonstrations_s", 0.0) + time.perf_counter() - t
+    variants = _variants(dc)
+    policies, atg_info = _learn_pool(cfg, demos, views, variants, socket_head_geom_ids(sim.model),
+                                     lambda msg: log(f"pool {p}: {msg}"))
+    if cfg["refine"]["enabled"]:
+        t = time.perf_counter()
+        rc = cfg["refine"]
+        # each demonstration's own start world (never the test grid), as recorded: same batch, same compile
+        demo_worlds = sim.make(_pad(perts, max(chunk, len(perts))))
+        for n in rc["n_demos"]:
+            base = policies.get(f"n{n}")
+            if base is None:
+                continue
+            pol, info = refine_offsets(base, demos[:n], int(rc["steps"]), float(rc["learning_rate"]), sim,
+                                       demo_worlds, rc["move_steps"])
+            policies[f"refined_n{n}"] = pol
+            variants[f"refined_n{n}"] = ("refined", list(range(n)))
+            atg_info[f"refined_n{n}"] = {"demos": list(range(n)), "learned": True, **info}
+        timings["refine_s"] = timings.get("refine_s", 0.0) + time.perf_counter() - t
+    return {"perturbations": perts, "views": views, "variants": variants, "policies": policies, "atg_info": atg_info}
+
+
+def _sweep(cfg: dict[str, Any], sim, pools, full_grid, trials, store, log) -> None:
+    """Every trial under every pool's ATGs: one jitted program per chunk of trials (the agent loop for every trial
+    and ATG, vmapped over trials and the ATGs of every pool, the trial axis sharded over devices). Finished chunks
+    are stored after each chunk (resume); trials already in the store are not rerun."""
+    chunk, n_pools = int(cfg["run"]["chunk_trials"]), len(pools)
     jobs = [(p, key, csv_v, len(idx)) for p, pool in enumerate(pools) for key, (csv_v, idx) in pool["variants"].items()]
-    loop = cfg["controller"]["loop"]
-    calls = _sweep_calls(sim, pools, jobs, cfg["run"]["pools_per_call"], loop)
-    n_chunks = -(-len(trials) // chunk)
+    calls = _sweep_calls(sim, pools, jobs, cfg["run"]["pools_per_call"])
     done_trials = 0
-    for ci in range(n_chunks):
+    for ci in range(-(-len(trials) // chunk)):
         sel_trials = trials[ci * chunk:(ci + 1) * chunk]
         m = len(sel_trials)  # padded trials (rows >= m) are dropped below
         new_rows: dict[str, list[dict[str, Any]]] = {}
@@ -228,8 +229,7 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
             if not todo:
                 continue
             worlds = sim.make(_pad(full_grid[sel_trials], chunk)) if worlds is None else worlds
-            # (chunk, ATGs of this call, padded ATG columns never read)
-            out = sim.agent_sweep(worlds, static, chunk) if loop == "agent" else sim.sweep(worlds, static, chunk)
+            out = sim.agent_sweep(worlds, static, chunk)  # (chunk, ATGs of this call, padded columns never read)
             for col, a in todo:
                 p, _, csv_v, n = jobs[a]
                 search = {k: out[k][:m, col] for k in ("search_needed", "search_found") if k in out}
@@ -239,12 +239,17 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
         for csv_v, rows in new_rows.items():
             store.add(csv_v, rows)
         done_trials += len(sel_trials)
-        _log(f"sweep: {done_trials}/{len(trials)} trials x {len(jobs)} ATGs ({n_pools} pool"
-             f"{'s' if n_pools > 1 else ''})", t0, verbose)
-    timings["sweep_s"] = time.perf_counter() - t
-    timings.update({f"stage_{k}": v for k, v in sim.timings.items()})
+        log(f"sweep: {done_trials}/{len(trials)} trials x {len(jobs)} ATGs ({n_pools} pool{'s' if n_pools > 1 else ''})")
 
-    # --- summaries, pictures, report
+
+def _summarise(cfg: dict[str, Any], pools, store, full_grid, trials, identity) -> dict[str, Any]:
+    """summary.json's content from the stored trials and the pools' ATGs (Fig. 11 per n, Table II, goals)."""
+    from atgjax.studies import report
+
+    dc, g = cfg["demos"], cfg["grid"]
+    n_pools = len(pools)
+    pair = [int(i) for i in dc["table2_pair"]]
+    atg_info = pools[0]["atg_info"]
     main = res.summarize_errors(store.get(res.MAIN_VARIANT))
     for n, s in main.items():
         fracs = [pool["atg_info"].get(f"n{n}", {}).get("on_socket_head_fraction") for pool in pools]
@@ -265,25 +270,12 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
     table2 = {"distilled": rate(main.get(2)) if pair == [0, 1] else rate(res.summarize_errors(store.get("distilled_pair")).get(2)),
               "single_1": rate(main.get(1)) if pair == [0, 1] else rate(res.summarize_errors(store.get("single_demo1")).get(1)),
               "single_2": rate(single_b)}
-    curves = {"ATG": main}
-    if refined:
-        curves["ATG + refined offsets"] = refined
-    plots.plot_accuracy_vs_demos(curves, out_dir / "accuracy_vs_demos.png")  # error bars across pools if P > 1
-    panels = []
-    for n in (1, 2, 5):
-        info = atg_info.get(f"n{n}")
-        if info and info.get("learned"):
-            panels.append({"title": f"n = {n} ({info['rule']})", "rgb": demo_views["rgb"][0, 0],
-                           "uv": info["tool_uv"], "valid": info["valid"]})
-    if panels:
-        plots.plot_selected_features(panels, out_dir / "features.png")
-    shape = report.curve_shape(main)
     ns = sorted(main)
     headline = ("socket placement: mean error " + ", ".join(f"n={n}: {main[n]['mean_error_m'] * 1000:.1f} mm" for n in ns)
                 + "; seated " + ", ".join(f"n={n}: {main[n]['successes']}/{main[n]['n_trials']}" for n in ns))
     if n_pools > 1:
         headline += f" (over {n_pools} demonstration pools)"
-    summary = {
+    return {
         "headline": headline,
         "n_trials": int(len(trials)),
         "grid_is_paper": bool(g["max_trials"] is None and full_grid.shape == grid_mod.paper_grid().shape
@@ -298,24 +290,42 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
         "per_n_demos": main, "refined_per_n_demos": refined, "single_demo2": single_b, "table2": table2,
         "table2_aggregation": (f"successes and trials summed over the {n_pools} demonstration pools "
                                f"({len(trials)} trials per ATG and pool)" if n_pools > 1 else "one demonstration pool"),
-        "fig11_shape": shape, "goals": report.goal_checks(main, table2), "atgs": atg_info,
+        "fig11_shape": report.curve_shape(main), "goals": report.goal_checks(main, table2), "atgs": atg_info,
         "refine": {"note": _refine_note(main, refined, atg_info)
                    + (f" (errors over all {n_pools} pools; demo losses of pool 0)" if n_pools > 1 else "")
                    + REFINE_EXPLANATION,
                    "loss_curves_m2": {k: v.get("loss_curve_m2") for k, v in atg_info.items() if k.startswith("refined")}}
         if refined else {},
         "resumed_trials": int(store.resumed),
-        "timings_s": {**timings, "total_s": time.perf_counter() - t0},
         "config": cfg, "versions": _versions(), "git_sha": git_sha(), "weights": identity,
         "demonstration_perturbations": pools[0]["perturbations"],
         **({"demonstration_perturbations_by_pool": [pool["perturbations"] for pool in pools],
             "atgs_by_pool": [pool["atg_info"] for pool in pools]} if n_pools > 1 else {}),
         "simplifications": SIMPLIFICATIONS,
     }
+
+
+def _write_outputs(summary: dict[str, Any], pools, out_dir: Path) -> None:
+    """The accuracy plot (error bars across pools), pool 0's selected tool features, summary.json and report.md."""
+    from atgjax.studies import plots, report
+
+    curves = {"ATG": summary["per_n_demos"]}
+    if summary["refined_per_n_demos"]:
+        curves["ATG + refined offsets"] = summary["refined_per_n_demos"]
+    plots.plot_accuracy_vs_demos(curves, out_dir / "accuracy_vs_demos.png")
+    atg_info, demo_views = pools[0]["atg_info"], pools[0]["views"]
+    panels = []
+    for n in (1, 2, 5):
+        info = atg_info.get(f"n{n}")
+        if info and info.get("learned"):
+            panels.append({"title": f"n = {n} ({info['rule']})", "rgb": demo_views["rgb"][0, 0],
+                           "uv": info["tool_uv"], "valid": info["valid"]})
+    if panels:
+        plots.plot_selected_features(panels, out_dir / "features.png")
+    # relative to out_dir: report.md shows them in any Markdown viewer
+    summary["pictures"] = {"accuracy": "accuracy_vs_demos.png", "features": "features.png" if panels else None}
     atomic_write_json(out_dir / "summary.json", summary)
     report.write_report(summary, out_dir / "report.md")
-    _log(f"done: {headline}", t0, verbose)
-    return summary
 
 
 REFINE_EXPLANATION = (
@@ -334,13 +344,13 @@ SIMPLIFICATIONS = [
     "in closed form for features moving rigidly with the hand, then executed by MuJoCo/MJX physics.",
     "The ATG (tool, target, interaction aspects, the paired a_VV edges, the a_RP seating edge) is built by "
     "atgjax.learn.build_atg; its a_VV edge is selected on the host by atgjax.graph.shortest_path. Each trial runs "
-    "on the agent loop (atgjax.agent, controller.loop = agent): at every step it observes, updates a Bayes filter "
+    "on the agent loop (atgjax.agent): at every step it observes, updates a Bayes filter "
     "per cluster over the task's aspect nodes (tool, target, interaction, seated; the memory holds the "
     "demonstrations' tool and target aspects, the interaction and seated nodes are reached by the filter's "
     "prediction with the executed action), takes the joint MAP with distinct nodes for the two clusters, and "
     "plans with atgjax.graph.planner.plan_from_maps (the a_VV is usable only while both its tool and target "
     "nodes are observed); the background nodes of the built ATG are not in the task (no aspect of theirs is "
-    "memorised). controller.loop = fused runs the earlier fixed-phase loop with a per-iteration joint MAP.",
+    "memorised).",
     "Features are conv5-only (8 per cluster) because the untrained embedded weights give conv4/conv3 tuple ids "
     "that do not repeat across scenes; a distilled a_VV keeps only pairs whose tuples are seen in every "
     "demonstration, so more demonstrations can leave fewer pairs.",
