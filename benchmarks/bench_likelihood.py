@@ -1,10 +1,11 @@
 """`atgjax bench likelihood`: log p(z|x) of one 39-feature observation against n aspects.
 
 Ours (jitted, over an `AspectBank`) beside a vectorized NumPy reference (chunked over aspects) and, for
-n <= 10^3, a plain Python loop over dicts keyed by tuples; same process, same device. Every impl of
-`atgjax.aspects.likelihood.IMPLS` (observation order vs aspect order with its matching / pose-pair
-variants) is timed side by side with its max relative error vs NumPy, plus the host's per-call floor
-(a jitted x + 1). Sizes n = 31, 10^3, 10^4, 10^5 (quick: 31, 10^3, 10^4; NumPy at 10^5 only in the full run).
+n <= 10^3, a plain Python loop over dicts keyed by tuples; same process, same device. The production forms
+(`atgjax.aspects.likelihood.IMPLS`: "obs", "search+gather", "flat") and the alternatives kept as references
+(`atgjax._reference.likelihood_variants.VARIANTS`: other matchings / pose-pair sums) are timed side by side,
+each with its max relative error vs NumPy (rows "loglik[<impl>]_vs_numpy", `production` true or false), plus
+the host's per-call floor (a jitted x + 1). Sizes n = 31, 10^3, 10^4, 10^5 (quick: 31, 10^3, 10^4; NumPy at 10^5 only in the full run).
 The random bank shares few tuples with the observation (at most 9 to 15 of 39 per slot); the worst case
 for the CPU default's pair compaction, every slot holding all 39 of the observation's tuples, is timed
 at n = 31 too ("loglik_all_matched_vs_numpy").
@@ -202,12 +203,13 @@ def _all_matched_case(rng, obs_np, obs, n, impl):
 
 
 def main(quick: bool = False, json_out: str | None = None) -> dict:
-    """Every likelihood impl (`atgjax.aspects.likelihood.IMPLS`) side by side at each size, each with its
-    max relative error vs the NumPy reference; "loglik_vs_numpy" rows are the default impl="auto"."""
+    """Every likelihood form (production `IMPLS` and the references' `VARIANTS`) side by side at each size, each
+    with its max relative error vs the NumPy reference; "loglik_vs_numpy" rows are the default impl="auto"."""
     import jax
     import jax.numpy as jnp
 
-    from atgjax.aspects import AspectBank, log_likelihood
+    from atgjax._reference import likelihood_variants as variants
+    from atgjax.aspects import AspectBank
     from atgjax.aspects import likelihood as lk
 
     rng = np.random.default_rng(0)
@@ -215,11 +217,12 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
     obs_np = random_trees(rng, 1, invalid_frac=0.0)
     obs_np["force_valid"][:] = True
     obs = jax.tree.map(lambda x: jnp.asarray(x[0]), stacked_aspect(obs_np))
-    auto_of = lambda n: lk._resolve_impl("auto", n)  # noqa: E731  (per bank size: see AUTO_SMALL_BANK)
-    # search+shift sums K - 1 separate reductions and "flat" is laid out for XLA:CPU: only worth timing on
-    # the CPU (keeps the GPU run short)
-    cpu_only = ("search+shift", "flat", "flat+dense")
-    impls = [i for i in lk.IMPLS if jax.default_backend() == "cpu" or i not in cpu_only]
+    auto_of = lambda n: lk._resolve_impl("auto", n).name  # noqa: E731  (per bank size: see AUTO_SMALL_BANK)
+    # "flat+dense" only shows what the CPU form's pair compaction saves: timed on the CPU only (keeps the GPU run
+    # short); every production form is timed on every backend
+    cpu_only = ("flat+dense",)
+    impls = [i for i in variants.NAMES if jax.default_backend() == "cpu" or i not in cpu_only]
+    log_likelihood = variants.log_likelihood  # production and reference names
     cases, failed = [], []
     # The per-call floor of this host: a trivial jitted x + 1 on a pre-placed array.
     plus_one = jax.jit(lambda v: v + 1)
@@ -265,7 +268,7 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
             err = None if ref_val is None else float(np.max(np.abs(val - ref_val) / np.abs(ref_val)))
             rows[impl] = (t, val, err)
             cases.append(case(f"loglik[{impl}]_vs_numpy", n, t, "numpy_vectorized", ref, max_rel_err=err,
-                              impl=impl, features=K))
+                              impl=impl, production=impl in lk.IMPLS, features=K))
         auto = auto_of(n)
         if auto not in rows:
             continue
@@ -287,7 +290,8 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
             if row["size"] not in best or row["ours_s"] < best[row["size"]][1]:
                 best[row["size"]] = (row["impl"], row["ours_s"])
     for size, (impl, sec) in sorted(best.items()):
-        print(f"[likelihood] fastest impl at n={size}: {impl} ({sec * 1e3:.3f} ms)", flush=True)
+        # auto should be the fastest form; a reference winning here is a reason to revisit AUTO_IMPL
+        print(f"[likelihood] fastest impl at n={size}: {impl} ({sec * 1e3:.3f} ms); auto: {auto_of(size)}", flush=True)
     return report("likelihood", cases, json_out, quick=quick, auto_impl={n: auto_of(n) for n in sizes}, failed_impls=failed,
                   fastest_impl={str(k): v[0] for k, v in best.items()})
 

@@ -214,7 +214,8 @@ def _render_views(spec, size: int):
 
     from atgjax.geometry.camera import depth_to_points
     from atgjax.geometry.masks import dilate
-    from atgjax.sim.render import camera_intrinsics, camera_pose, render_batch, shading_from_model, visible_geoms
+    from atgjax.sim.render import camera_intrinsics, camera_pose, render_batch, visible_geoms
+    from atgjax.sim.shading import shading_from_model
 
     mm, cam = spec["mjx_model"], spec["camera"]
     geoms = visible_geoms(spec["model"], cam, size, size)

@@ -1,7 +1,9 @@
-"""The aspect-order likelihood impls (`atgjax.aspects.likelihood_aspect_order`) against the plain-Python
-reference of test_likelihood.py and against the observation-order form ("obs"), in float64.
+"""Every form of the bank likelihood against the plain-Python reference of test_likelihood.py and against the
+observation-order form ("obs"), in float64: the production forms of `atgjax.aspects.likelihood` ("search+gather",
+"flat"; `log_likelihood(..., impl=name)`) and the alternatives of `atgjax._reference.likelihood_variants`
+(`variants.log_likelihood(..., impl=name)`).
 
-Every impl must give the same values (rel. err <= 1e-5) on aspects with partly overlapping tuples, a
+Every form must give the same values (rel. err <= 1e-5) on aspects with partly overlapping tuples, a
 missing force, an empty intersection, an empty aspect, one-feature aspects, Kz != Kx (odd and even K,
 which exercises the roll scheme's padding row); finite gradients that pass `check_grads`; no recompile
 when the bank contents change; chunked CPU evaluation; masked garbage in invalid features.
@@ -14,12 +16,13 @@ import pytest
 from jax.test_util import check_grads
 from test_likelihood import CAP, K, as_dict, bank_cases, enable_x64, make_aspect, random_raw, reference_loglik
 
-from atgjax.aspects import Aspect, AspectBank, LikelihoodParams, log_likelihood
+from atgjax._reference import likelihood_variants as variants
+from atgjax.aspects import Aspect, AspectBank, LikelihoodParams
 from atgjax.aspects import likelihood as lk
-from atgjax.aspects import likelihood_aspect_order as ao
 from atgjax.aspects import likelihood_flat as lf
 
-NEW_IMPLS = [i for i in lk.IMPLS if i != "obs"]
+log_likelihood = variants.log_likelihood  # takes production and reference names
+NEW_IMPLS = [i for i in variants.NAMES if i != "obs"]
 # a pool with more tuples than test_likelihood's, so aspects of 12 features fit
 POOL12 = [(a, b, c) for a in range(4) for b in (-1, 0, 1) for c in (-1, 0, 1) if not (b == -1 and c != -1)]
 
@@ -34,16 +37,16 @@ def test_impl_matches_python_reference_float64(impl):
     with enable_x64(True):
         raws = bank_cases(rng)
         bank = AspectBank.from_aspects([make_aspect(r) for r in raws], CAP)
-        # Kz = 7 (odd, < Kx = 10, no force); for one impl per pair scheme also Kz = 12 (> Kx)
+        # Kz = 7 (odd, < Kx = 10, no force); for one form per pair scheme also Kz = 12 (> Kx)
         obs_raws = [random_raw(rng, k=7, with_force=False)]
-        if impl in ("search+roll", "search+gather", "search+shift", "search+bcast"):
+        if impl in ("search+roll", "search+gather", "flat"):
             obs_raws.append(random_raw(rng, k=12, pool=POOL12))
         for o_raw in obs_raws:
             ours = np.asarray(log_likelihood(make_aspect(o_raw), bank, impl=impl))
             ref = np.array([reference_loglik(as_dict(o_raw), as_dict(r)) for r in raws])
             np.testing.assert_allclose(ours[: len(raws)], ref, rtol=1e-5, atol=0)
             assert np.all(np.isneginf(ours[len(raws):]))
-        if impl != "search+roll":
+        if impl != "search+gather":
             return
         # a stack of observations == one at a time
         obs = [make_aspect(random_raw(rng)) for _ in range(2)]
@@ -61,7 +64,7 @@ def test_new_impls_equal_observation_order_on_a_larger_bank():
         bank = AspectBank.from_aspects([make_aspect(r) for r in raws], 40)
         obs = make_aspect(random_raw(rng, k=12, pool=POOL12))
         old = np.asarray(log_likelihood(obs, bank, params, impl="obs"))
-        for impl in ("search+roll", "search+shift", "cmp+gather", "flat", "flat+dense"):
+        for impl in NEW_IMPLS:
             np.testing.assert_allclose(np.asarray(log_likelihood(obs, bank, params, impl=impl)), old, rtol=1e-10)
 
 
@@ -78,8 +81,8 @@ def test_match_aspect_order_equals_brute_force(kz):
     xk = np.where(pick, zk[rng.integers(0, kz, (kx, c))], xk)
     xk[0, :] = np.iinfo(np.int32).max - 1  # above every observed key
     xk[1, ::2] = -1  # invalid stored features
-    for match in ao.MATCHES:
-        matched, index, perm = jax.jit(ao.match_aspect_order, static_argnums=3)(zk, valid_z, xk, match)
+    for match in variants.MATCHES:
+        matched, index, perm = jax.jit(variants.match_aspect_order, static_argnums=3)(zk, valid_z, xk, match)
         matched, obs_index = np.asarray(matched), np.asarray(perm)[np.asarray(index)]
         for j in range(kx):
             for s in range(c):
@@ -105,9 +108,9 @@ def _grad_setup(rng):
 
 
 def test_check_grads_new_impl():
-    # the default impl is covered by test_likelihood.test_check_grads_xyz_beta_cq; here a non-default
-    # one through the optimization barrier
-    impl = "search+gather+mat"
+    # the CPU's default ("flat") is covered by test_likelihood.test_check_grads_xyz_beta_cq; here the
+    # accelerators' form for large banks
+    impl = "search+gather"
     with enable_x64(True):
         bank, obs, xyz0, f_xyz = _grad_setup(np.random.default_rng(6))
         check_grads(lambda v: f_xyz(v, impl), (xyz0,), order=1, modes=("fwd", "rev"), eps=1e-6, atol=1e-4, rtol=1e-4)
@@ -125,8 +128,7 @@ def test_gradients_equal_observation_order():
         bank, obs, xyz0, f_xyz = _grad_setup(np.random.default_rng(7))
         g_old = np.asarray(jax.grad(lambda v: jnp.sum(f_xyz(v, "obs")))(xyz0))
         assert np.any(g_old != 0)
-        for impl in ("search+roll", "search+gather", "search+shift", "search+bcast", "cmp+gather", "flat",
-                     "flat+dense"):
+        for impl in NEW_IMPLS:
             g_new = np.asarray(jax.grad(lambda v, impl=impl: jnp.sum(f_xyz(v, impl)))(xyz0))
             assert np.all(np.isfinite(g_new))
             np.testing.assert_allclose(g_new, g_old, rtol=1e-8, atol=1e-10, err_msg=impl)
@@ -154,7 +156,7 @@ def test_cpu_chunks_and_masked_garbage_new_impl(monkeypatch):
     obs = make_aspect(random_raw(rng))
     old = np.asarray(log_likelihood(obs, big, impl="obs"))
     monkeypatch.setattr(lk, "CPU_CHUNK_MAX", 8)
-    for impl in ("search+shift", "flat"):  # "flat": a compaction switch inside the chunk loop
+    for impl in ("search+gather", "flat"):  # "flat": a compaction switch inside the chunk loop
         new = np.asarray(log_likelihood(obs, big, impl=impl))
         np.testing.assert_allclose(new, old, rtol=1e-5)
         assert np.all(np.isneginf(new[19:]))
@@ -170,11 +172,16 @@ def test_bad_impl_raises():
     with pytest.raises(ValueError, match="impl"):
         log_likelihood(obs, bank, impl="fastest")
     with pytest.raises(TypeError, match="impl"):
-        log_likelihood(obs, bank, impl=3)
-    assert lk._resolve_impl("auto") in lk.IMPLS and lk._resolve_impl("auto", 31) in lk.IMPLS
+        lk.log_likelihood(obs, bank, impl=3)
+    with pytest.raises(ValueError, match="impl"):  # a reference name is no production impl: pass its BankForm
+        lk.log_likelihood(obs, bank, impl="cmp+gather")
+    np.testing.assert_array_equal(np.asarray(lk.log_likelihood(obs, bank, impl=variants.form("cmp+gather"))),
+                                  np.asarray(log_likelihood(obs, bank, impl="cmp+gather")))
+    assert lk._resolve_impl("auto").name in lk.IMPLS and lk._resolve_impl("auto", 31).name in lk.IMPLS
+    assert set(lk.AUTO_IMPL.values()) | {lk.AUTO_SMALL_BANK["accelerator"]} == set(lk.IMPLS)
 
 
-# ---------------------------------------------------------------- impl "flat" (likelihood_flat)
+# ---------------------------------------------------------------- impl "flat" (likelihood_flat, the CPU's form)
 
 # 84 tuples: aspects of 39 features (the benchmark's K: a 3-iteration matching loop, unrolled row sums), with
 # room for 39 more that the observation lacks

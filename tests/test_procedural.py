@@ -4,13 +4,13 @@ kinematics of the baked model (so the device-side re-dressing renders exactly wh
 import jax
 import jax.numpy as jnp
 import numpy as np
+import mujoco
 import pytest
+from mujoco import mjx
 
-mujoco = pytest.importorskip("mujoco")
-from mujoco import mjx  # noqa: E402
-
-from atgjax.sim import procedural  # noqa: E402
-from atgjax.sim.render import render, shading_from_model  # noqa: E402
+from atgjax.sim import procedural
+from atgjax.sim.render import render
+from atgjax.sim.shading import shading_from_model
 
 SIZE = 40
 

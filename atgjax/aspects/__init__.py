@@ -1,9 +1,11 @@
 """Aspects (ICRA'17 §III-B, Humanoids'18 §III-A3/4): descriptors r, q, l (+ force, proprioception),
-the generalized-Gaussian likelihood over a fixed-capacity `AspectBank`, posterior and MAP aspect."""
+the generalized-Gaussian likelihood over a fixed-capacity `AspectBank` (one production form per backend,
+`likelihood.IMPLS`; shared terms in `likelihood_terms`), posterior and MAP aspect."""
 
 from atgjax.aspects.aspect import DEFAULT_LOCATION_FRAMES, Aspect, Descriptors, decode_keys, describe, encode_keys, level_from_ids
 from atgjax.aspects.bank import AspectBank
 from atgjax.aspects.likelihood import (
+    BankForm,
     LikelihoodParams,
     aspect_similarity,
     ggd_log_partition,
@@ -17,6 +19,7 @@ __all__ = [
     "DEFAULT_LOCATION_FRAMES",
     "Aspect",
     "AspectBank",
+    "BankForm",
     "Descriptors",
     "LikelihoodParams",
     "aspect_similarity",

@@ -1,31 +1,32 @@
-"""The bank likelihood laid out for XLA's CPU backend (impls "flat" and "flat+dense").
+"""The bank likelihood laid out for XLA's CPU backend (impl "flat" of `atgjax.aspects.likelihood`, the CPU's form).
 
-Same model and numerics as `atgjax.aspects.likelihood` (ICRA'17 eqs. 1-8, see that module's docstring)
-and the same aspect-order evaluation as `likelihood_aspect_order` (each stored feature looks up its
-observed twin, everything bank-last, no transpose of the bank); only the layout of the work differs,
-chosen from profiles of the 31-slot x 39-feature case on a 2-core Xeon (jax 0.10):
+Same model and numerics as the other forms (ICRA'17 eqs. 1-8, see `atgjax.aspects.likelihood`) and the same
+aspect-order evaluation as `likelihood_aspect_order` (each stored feature looks up its observed twin, everything
+bank-last, no transpose of the bank); only the layout of the work differs, chosen from profiles of the
+31-slot x 39-feature case on a 2-core Xeon (jax 0.10):
 
 - Tuple matching: each stored key compared with the observed keys in turn, in elementwise kernels over
-  (Kx, C) inside a short loop (`match_flat`), never a (Kz, Kx, C) grid: the mid-axis reduction of impl
-  "cmp" materializes that grid and reduces it in two passes.
+  (Kx, C) inside a short loop (`match_flat`), never a (Kz, Kx, C) grid: a compare-all reduction over the
+  middle axis materializes that grid and reduces it in two passes.
 - Pose (eqs. 5-6): the per-feature differences delta_j = xyz^z_{m(j)} - xyz^x_j (NaN when j is
   unmatched) as one (Kx, 3C) array (column k * C + s = coordinate k of slot s), materialized once, so
-  the static pair gather reads a plain buffer row by row. (In impl "cmp+gather" XLA fuses the
+  the static pair gather reads a plain buffer row by row. (Written bank-last as (Kx, 3, C), XLA fuses the
   differences, the pair gather and the power into one kernel that recomputes the differences for each
   of the 3 C Kx (Kx-1) / 2 pair values: about 2/3 of its time at 31 slots.)
-- Compaction ("flat" only): the matched rows of every slot are scattered to the front (in feature
-  order, NaN below), and the pair sum runs over the first b rows only, b = the smallest of
-  `COMPACT_SIZES` >= the most matched features of any slot of the bank (or CPU chunk), picked at run
-  time by `lax.switch` (dense over all Kx rows above the largest). Only pairs of matched features ever
-  count, so the terms are the same; a stored aspect typically shares a few tuples with the
-  observation (the benchmark: at most 9 of 39 in 31 slots), which cuts the transcendentals, the bulk
-  of the work, by up to (Kx / b)^2. Under `vmap` the size is taken over the whole batch (`_bucket`), so
-  the switch stays a conditional.
+- Compaction: the matched rows of every slot are scattered to the front (in feature order, NaN below),
+  and the pair sum runs over the first b rows only, b = the smallest of `COMPACT_SIZES` >= the most
+  matched features of any slot of the bank (or CPU chunk), picked at run time by `lax.switch` (dense over
+  all Kx rows above the largest). Only pairs of matched features ever count, so the terms are the same; a
+  stored aspect typically shares a few tuples with the observation (the benchmark: at most 9 of 39 in 31
+  slots), which cuts the transcendentals, the bulk of the work, by up to (Kx / b)^2. Under `vmap` the size
+  is taken over the whole batch (`_bucket`), so the switch stays a conditional. `sizes=()` is the dense
+  form (every Kx (Kx - 1) / 2 pair; a reference in `atgjax._reference.likelihood_variants`).
 - The pair term (|d| / c)^beta is `_pair_pow`: exp(beta * (log a - log c)) with a = |d| (0 for NaN):
   log 0 = -inf gives exactly 0 for beta > 0 without a select after the exponential (which on this
   backend nearly doubles the cost of the kernel); its custom JVP keeps every gradient finite (zero at
-  a = 0), as `likelihood._pow_beta` does. (beta <= 0 is no GGD: log Z is NaN there in every impl.)
-- Appearance (eqs. 2-3) and the location / force / proprioception terms as in `likelihood_aspect_order`.
+  a = 0), as `likelihood_terms.pow_beta` does. (beta <= 0 is no GGD: log Z is NaN there in every form.)
+- Appearance (eqs. 2-3) as in `likelihood_aspect_order`; location / force / proprioception from
+  `likelihood_terms`.
 """
 
 from __future__ import annotations
@@ -34,9 +35,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from atgjax.aspects import likelihood as lk
 from atgjax.aspects.aspect import Descriptors
-from atgjax.aspects.likelihood_aspect_order import _gather, _t_appearance
+from atgjax.aspects.likelihood_terms import LikelihoodParams, common_terms, finish, gather, t_appearance
 
 
 @jax.custom_jvp
@@ -178,43 +178,38 @@ def _bucket(most, sizes):
     return index(most)
 
 
-def bank_log_likelihood(z: Descriptors, x: Descriptors, p, compact: bool = True):
+def bank_log_likelihood(z: Descriptors, x: Descriptors, p: LikelihoodParams, sizes=COMPACT_SIZES):
     """log p(z|x) of one observation z against C bank-last aspects x; returns (C,).
 
-    Args / Returns: as `likelihood_aspect_order.bank_log_likelihood` (z unbatched, x with the bank axis
-    last, Kz and Kx may differ, p a `LikelihoodParams`).
+    Args / Returns: as `likelihood_obs_order.bank_log_likelihood` (z unbatched, x with the bank axis last, Kz
+    and Kx may differ, p a `LikelihoodParams`); `sizes`: the compaction sizes of `pose_pair_sum` (() = dense).
     """
-    dt, beta, log_z_unit, floor, zk, valid_z, zfeat = lk._shared_terms(z, x, p)
+    c = common_terms(z, x, p)
     xk = x.keys
-    kx, c = xk.shape
+    n_slots = xk.shape[1]
     valid_x = xk >= 0
 
-    idx = match_flat(zk, valid_z, xk)
+    idx = match_flat(c.zk, c.valid_z, xk)
     matched = idx >= 0
     index = jnp.maximum(idx, 0)
 
     # Appearance over the union (eqs. 2-3): stored features (a missing r^z counts 0), plus the observed
     # ones, minus the observed ones counted through a match (see `likelihood_aspect_order`).
-    t0_z = jnp.where(valid_z, _t_appearance(jnp.zeros_like(zfeat[:, 0]), zfeat[:, 0], beta, floor), 0.0)  # (Kz,)
-    rz_m = jnp.where(matched, _gather(zfeat[:, 0], index), 0.0)
-    t_x = (jnp.where(valid_x, _t_appearance(x.feat[:, 0, :], rz_m, beta, floor), 0.0)
-           - jnp.where(matched, _gather(t0_z, index), 0.0))
-    n_z = jnp.sum(valid_z)
+    zfeat = c.zfeat
+    t0_z = jnp.where(c.valid_z, t_appearance(jnp.zeros_like(zfeat[:, 0]), zfeat[:, 0], c.beta, c.floor), 0.0)  # (Kz,)
+    rz_m = jnp.where(matched, gather(zfeat[:, 0], index), 0.0)
+    t_x = (jnp.where(valid_x, t_appearance(x.feat[:, 0, :], rz_m, c.beta, c.floor), 0.0)
+           - jnp.where(matched, gather(t0_z, index), 0.0))
+    n_z = jnp.sum(c.valid_z)
     n_x = _sum_rows(valid_x.astype(jnp.int32))
     n_m = _sum_rows(matched.astype(jnp.int32))
     n_r = n_z + n_x - n_m
-    sum_r = _sum_rows(t_x) + jnp.sum(t0_z) - n_r * log_z_unit
-    log_r = lk._mean_or_zero(sum_r, n_r)
+    sum_r = _sum_rows(t_x) + jnp.sum(t0_z)
 
     # Pose over the stored features' pairs of matched tuples (eqs. 5-6), flat (Kx, 3C) layout.
-    c_q = p.c_q.astype(dt)
-    log_cq = jnp.log(c_q)
-    f = jnp.concatenate([jnp.where(matched, _gather(zfeat[:, 1 + k], index) - x.feat[:, 1 + k, :], jnp.nan)
+    log_cq = jnp.log(p.c_q.astype(c.dt))
+    f = jnp.concatenate([jnp.where(matched, gather(zfeat[:, 1 + k], index) - x.feat[:, 1 + k, :], jnp.nan)
                          for k in range(3)], axis=1)  # (Kx, 3C)
-    s3 = pose_pair_sum(f, matched, n_m, beta, log_cq, COMPACT_SIZES if compact else ())  # (3C,)
-    s_q = s3[:c] + s3[c:2 * c] + s3[2 * c:]
-    n_q = 3 * (n_m * (n_m - 1) // 2)
-    empty_unit = -lk._pow_beta(p.empty_mismatch.astype(dt), beta) - log_z_unit
-    log_q = lk._mean_or_zero(-s_q - n_q * (log_z_unit + log_cq), n_q, empty_unit - log_cq)
-
-    return log_r + log_q + lk._context_terms(z, x, p, beta, log_z_unit, empty_unit)
+    s3 = pose_pair_sum(f, matched, n_m, c.beta, log_cq, sizes)  # (3C,)
+    s_q = s3[:n_slots] + s3[n_slots:2 * n_slots] + s3[2 * n_slots:]
+    return finish(z, x, p, c, sum_r, n_r, s_q, n_m)

@@ -20,7 +20,8 @@ from flax import struct
 from atgjax.geometry import se3
 from atgjax.geometry.masks import segment_objects
 from atgjax.perception.observation import Observation
-from atgjax.sim.render import Shading, camera_intrinsics, camera_pose, render, shading_from_model
+from atgjax.sim.render import camera_intrinsics, camera_pose, render
+from atgjax.sim.shading import Shading, shading_from_model
 from atgjax.sim.sensors import FRAME_INDEX, robot_frames
 from atgjax.vision.hierarchical import hierarchical_features
 

@@ -7,16 +7,8 @@ renderer, robot frames + wrist force, and ground truth. Controllers live in `atg
     out = render_batch(mjx_model, worlds.data, HEAD_CAMERA, 227, 227, shading)
 """
 
-from atgjax.sim.render import (
-    RenderOutput,
-    Shading,
-    camera_intrinsics,
-    camera_pose,
-    render,
-    render_batch,
-    render_reference,
-    shading_from_model,
-)
+from atgjax.sim.render import RenderOutput, camera_intrinsics, camera_pose, render, render_batch, render_reference
+from atgjax.sim.shading import Shading, shading_from_model
 from atgjax.sim.rollout import Trajectory, rollout, step
 from atgjax.sim.scenes import (
     DIMENSIONS,

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from atgjax.sim.render import PATTERN_CHECKER, Shading
+from atgjax.sim.shading import PATTERN_CHECKER, Shading
 
 # mjtGeom ids of the primitives the ray caster supports (no planes for parts)
 SPHERE, CAPSULE, ELLIPSOID, BOX = 2, 3, 4, 6

@@ -8,7 +8,7 @@ p(t) = o_g + t M_g d and t is directly the depth along the optical axis (d_z = �
 another (a `lax.scan` per geom type, or unrolled in Python) keeping only the running nearest hit (t, slot): each
 test is one fused elementwise pass over (H, W); the winner's local hit point and ray are recomputed afterwards.
 Intersections follow `mjx.ray` per primitive (plane, sphere, capsule, ellipsoid, box; same order: by type, then
-geom id; the first minimum wins), and the shading follows `atgjax.sim.render._shade` with every vector in the
+geom id; the first minimum wins); the winner is coloured by `atgjax.sim.shading.shade` with every vector in the
 hit geom's frame (n·l = n_local·(R_gᵀ l)). Meshes / height fields are not supported here (use method="mjx").
 """
 
@@ -18,10 +18,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from atgjax.sim.shading import BOX, CAPSULE, ELLIPSOID, PLANE, SPHERE, TYPE_ORDER, dot3, scene_light, shade
+
 MINVAL = 1e-15  # mujoco.mjMINVAL
-# mjtGeom ids and mjx.ray's type order
-PLANE, SPHERE, CAPSULE, ELLIPSOID, BOX = 0, 2, 3, 4, 6
-TYPE_ORDER = (PLANE, SPHERE, CAPSULE, ELLIPSOID, BOX)
 
 
 def _safe_div(num, den):
@@ -37,10 +36,6 @@ def _quad(a, b, c):
     return jnp.where(bad | (x0 < 0), jnp.inf, x0), jnp.where(bad | (x1 < 0), jnp.inf, x1)
 
 
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-
-
 def _hit_plane(size, p, v):
     x = -_safe_div(p[2], v[2])
     valid = (v[2] <= -MINVAL) & (x >= 0)
@@ -50,7 +45,7 @@ def _hit_plane(size, p, v):
 
 
 def _hit_sphere(size, p, v):
-    x0, x1 = _quad(_dot(v, v), _dot(v, p), _dot(p, p) - size[0] * size[0])
+    x0, x1 = _quad(dot3(v, v), dot3(v, p), dot3(p, p) - size[0] * size[0])
     return jnp.where(jnp.isinf(x0), x1, x0)
 
 
@@ -59,10 +54,10 @@ def _hit_capsule(size, p, v):
     x0, x1 = _quad(v[0] * v[0] + v[1] * v[1], v[0] * p[0] + v[1] * p[1], p[0] * p[0] + p[1] * p[1] - r * r)
     x = jnp.where(jnp.isinf(x0), x1, x0)
     x = jnp.where(jnp.abs(p[2] + x * v[2]) <= h, x, jnp.inf)
-    vv = _dot(v, v)
+    vv = dot3(v, v)
     for side in (1.0, -1.0):
         dif = (p[0], p[1], p[2] - side * h)
-        y0, y1 = _quad(vv, _dot(v, dif), _dot(dif, dif) - r * r)
+        y0, y1 = _quad(vv, dot3(v, dif), dot3(dif, dif) - r * r)
         for y in (y0, y1):
             z = p[2] + y * v[2]
             on_cap = z >= h if side > 0 else z <= -h
@@ -92,30 +87,6 @@ def _hit_box(size, p, v):
 
 
 _HIT = {PLANE: _hit_plane, SPHERE: _hit_sphere, CAPSULE: _hit_capsule, ELLIPSOID: _hit_ellipsoid, BOX: _hit_box}
-
-
-def _normalize(v):
-    n = jnp.sqrt(_dot(v, v))
-    inv = 1.0 / jnp.maximum(n, 1e-12)
-    return (v[0] * inv, v[1] * inv, v[2] * inv), n
-
-
-def _normal(gtype: int, size, p):
-    """Outward local normal of primitive `gtype` at local point p (tuple of arrays), as `render._normal_local`."""
-    if gtype == PLANE:
-        one = jnp.ones_like(p[0])
-        return (0.0 * one, 0.0 * one, one)
-    if gtype == SPHERE:
-        return _normalize(p)[0]
-    if gtype == CAPSULE:
-        return _normalize((p[0], p[1], p[2] - jnp.clip(p[2], -size[1], size[1])))[0]
-    if gtype == ELLIPSOID:
-        return _normalize(tuple(p[k] / jnp.square(jnp.maximum(size[k], 1e-9)) for k in range(3)))[0]
-    r = [jnp.abs(p[k]) / jnp.maximum(size[k], 1e-9) for k in range(3)]
-    ax0 = (r[0] >= r[1]) & (r[0] >= r[2])  # jnp.argmax: first maximum
-    ax1 = ~ax0 & (r[1] >= r[2])
-    ax2 = ~ax0 & ~ax1
-    return tuple(jnp.where(ax, jnp.sign(p[k]), 0.0) for k, ax in enumerate((ax0, ax1, ax2)))
 
 
 def cast(mjx_model, data, cam_id: int, fx, fy, cx, cy, width: int, height: int, geoms: tuple[int, ...], shading,
@@ -185,32 +156,20 @@ def cast(mjx_model, data, cam_id: int, fx, fy, cx, cy, width: int, height: int, 
 
 
 def _shade(mjx_model, shading, geoms, gtypes, rot, size, slot, hit, p, v):
-    """(H, W, 3) colour of each pixel's hit (see `atgjax.sim.render._shade`), in the hit geom's local frame."""
-    from atgjax.sim.render import scene_light
+    """(H, W, 3) colour of each pixel's hit (`atgjax.sim.shading.shade`), in the hit geom's local frame.
 
+    rot (K, 3, 3) and size (K, 3) of the static geom list, slot (H, W) the winner's index into it (-1: none),
+    p, v: 3-tuples of (H, W) local hit point and ray of the winner.
+    """
     light, ambient, diffuse = scene_light(mjx_model)
     light_local = jnp.einsum("kji,j->ki", rot, light)  # (K, 3) R_gᵀ l
     s = jnp.maximum(slot, 0)
-    n = [jnp.zeros_like(p[0])] * 3
-    for gtype in sorted(set(int(t) for t in gtypes)):
-        is_type = jnp.asarray(gtypes == gtype)[s]
-        sz = size[s]
-        nt = _normal(gtype, (sz[..., 0], sz[..., 1], sz[..., 2]), p)
-        n = [jnp.where(is_type, nt[i], n[i]) for i in range(3)]
-    vu, _ = _normalize(v)
-    nn = jnp.sqrt(_dot(n, n))
-    n = [jnp.where(nn > 0.5, n[i], -vu[i]) for i in range(3)]  # degenerate normal: face the camera
-    flip = jnp.where(_dot(n, vu) > 0, -1.0, 1.0)
-    lg = light_local[s]
-    cos = flip * _dot(n, (lg[..., 0], lg[..., 1], lg[..., 2]))
     gid = jnp.asarray(geoms, jnp.int32)[s]
-    cell = shading.cell[gid]
-    q = [jnp.floor((p[i] - 0.5 * cell * n[i]) / cell) for i in range(3)]
-    odd = jnp.mod(q[0] + q[1] + q[2], 2.0) > 0.5
-    checker = (shading.pattern[gid] == 1) & odd
-    base = jnp.where(checker[..., None], shading.rgb2[gid], shading.rgb1[gid])
-    lit = ambient + diffuse * jnp.maximum(0.0, -cos)[..., None]
-    return jnp.where(hit[..., None], jnp.clip(base * lit, 0.0, 1.0), 0.0)
+    sz, lg = size[s], light_local[s]
+    rgb = shade(jnp.asarray(gtypes, jnp.int32)[s], tuple(int(t) for t in gtypes), (sz[..., 0], sz[..., 1], sz[..., 2]),
+                p, v, (lg[..., 0], lg[..., 1], lg[..., 2]), ambient, diffuse, shading.pattern[gid], shading.cell[gid],
+                shading.rgb1[gid], shading.rgb2[gid])
+    return jnp.where(hit[..., None], rgb, 0.0)
 
 
 def renderable_geoms(mjx_model, groups) -> tuple[int, ...]:

@@ -6,11 +6,10 @@ Intrinsics are exactly `atgjax.geometry.Camera.from_mujoco(model, camera, width,
 camera's fovy, square pixels, pixel centres at +0.5); the camera frame is MuJoCo's (x right, y up, looking
 down −z) and its world pose is `data.cam_xpos / cam_xmat`. Depth is the distance along the optical axis.
 
-Shading: the geom's colour (geom rgba, or its material's rgba, or for a checker-textured material the
-texture's two colours painted as a 3-D checker of the texture's cell size in the geom's local frame), times
-Lambertian lighting from the model's first light (ambient + diffuse · max(0, n·(−l))). Normals are analytic
-per primitive (plane, sphere, capsule, ellipsoid, box); meshes fall back to facing the camera. Only geoms of
-groups 0-2 with non-zero alpha are seen (collision-only geoms are group 3, alpha 0).
+Shading (`atgjax.sim.shading`, shared by every caster): the geom's colour (geom rgba, material rgba, or a
+texture's 3-D checker) times Lambertian lighting from the model's first light, with analytic normals per
+primitive (meshes face the camera). Only geoms of groups 0-2 with non-zero alpha are seen (collision-only geoms
+are group 3, alpha 0).
 `render_reference` renders the same view with `mujoco.Renderer` (needs MUJOCO_GL=egl headless).
 """
 
@@ -24,9 +23,10 @@ import numpy as np
 from flax import struct
 
 from atgjax.geometry.camera import Camera
+from atgjax.sim import raycast
+from atgjax.sim.shading import TYPE_ORDER, Shading, flat_shading, scene_light, shade
 
 VISIBLE_GROUPS = (1, 1, 1, 0, 0, 0)
-PATTERN_NONE, PATTERN_CHECKER = 0, 1
 
 
 @struct.dataclass
@@ -42,49 +42,6 @@ class RenderOutput:
     depth: jnp.ndarray
     geom_id: jnp.ndarray
     body_id: jnp.ndarray
-
-
-@struct.dataclass
-class Shading:
-    """Per-geom colours and patterns (host-built from an MjModel by `shading_from_model`).
-
-    Attributes: rgb1, rgb2: (ngeom, 3) in [0, 1]; pattern: (ngeom,) int32 (0 flat, 1 checker); cell: (ngeom,) metres.
-    """
-
-    rgb1: jnp.ndarray
-    rgb2: jnp.ndarray
-    pattern: jnp.ndarray
-    cell: jnp.ndarray
-
-
-def shading_from_model(model) -> Shading:
-    """Colours and checker patterns of every geom of a `mujoco.MjModel`, mirroring its materials/textures."""
-    import mujoco
-
-    if not isinstance(model, mujoco.MjModel):
-        raise TypeError(f"model: expected a mujoco.MjModel, got {type(model).__name__}")
-    n = model.ngeom
-    rgb1 = np.array(model.geom_rgba[:, :3], np.float32)
-    rgb2 = rgb1.copy()
-    pattern = np.zeros(n, np.int32)
-    cell = np.ones(n, np.float32)
-    role_rgb = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
-    for g in range(n):
-        mat = model.geom_matid[g]
-        if mat < 0:
-            continue
-        rgb1[g] = rgb2[g] = model.mat_rgba[mat, :3]
-        tex = model.mat_texid[mat, role_rgb]
-        if tex < 0:
-            continue
-        w, h, adr, nc = model.tex_width[tex], model.tex_height[tex], model.tex_adr[tex], model.tex_nchannel[tex]
-        img = np.asarray(model.tex_data[adr : adr + w * h * nc]).reshape(h, w, nc)[..., :3] / 255.0
-        tint = model.mat_rgba[mat, :3]
-        rgb1[g], rgb2[g] = img[0, 0] * tint, img[0, w // 2] * tint
-        pattern[g] = PATTERN_CHECKER
-        # With texuniform, mujoco.Renderer paints one checker cell per 1 / texrepeat metres.
-        cell[g] = 1.0 / max(float(model.mat_texrepeat[mat, 0]), 1e-6)
-    return Shading(jnp.asarray(rgb1), jnp.asarray(rgb2), jnp.asarray(pattern), jnp.asarray(cell))
 
 
 def _cam_id(mjx_model, camera) -> int:
@@ -114,47 +71,18 @@ def camera_pose(mjx_model, data, camera):
     return data.cam_xpos[..., cam, :], data.cam_xmat[..., cam, :, :]
 
 
-def _normal_local(gtype, size, p):
-    """Outward surface normal (3,) at local point p of a primitive of type gtype (MuJoCo mjtGeom)."""
-    safe = lambda v: v / jnp.maximum(jnp.linalg.norm(v), 1e-12)  # noqa: E731
-    plane = jnp.array([0.0, 0.0, 1.0])
-    sphere = safe(p)
-    capsule = safe(p - jnp.array([0.0, 0.0, 1.0]) * jnp.clip(p[2], -size[1], size[1]))
-    ellipsoid = safe(p / jnp.square(jnp.maximum(size, 1e-9)))
-    ratio = jnp.abs(p) / jnp.maximum(size, 1e-9)
-    axis = jnp.argmax(ratio)
-    box = jax.nn.one_hot(axis, 3) * jnp.sign(p[axis])
-    table = jnp.stack([plane, jnp.zeros(3), sphere, capsule, ellipsoid, jnp.zeros(3), box, jnp.zeros(3)])
-    return table[jnp.clip(gtype, 0, 7)]
-
-
-def scene_light(mjx_model):
-    """(unit direction (3,), ambient (3,), diffuse (3,)) of the model's first light (a default top light if none)."""
-    if mjx_model.nlight:
-        light = mjx_model.light_dir[0]
-        ambient, diffuse = mjx_model.light_ambient[0], mjx_model.light_diffuse[0]
-    else:
-        light, ambient, diffuse = jnp.array([0.0, 0.0, -1.0]), jnp.full(3, 0.3), jnp.full(3, 0.7)
-    return light / jnp.linalg.norm(light), ambient, diffuse
-
-
-def _shade(mjx_model, data, shading, gid, hit, ray_dir):
-    """RGB (3,) of one hit (gid >= 0) at world point `hit` seen along unit `ray_dir`."""
+def _shade_ray(mjx_model, data, shading, types, gid, hit, ray_dir):
+    """RGB (3,) of one hit (gid >= 0) at world point `hit` seen along unit `ray_dir` (`atgjax.sim.shading.shade`
+    in the hit geom's frame; `types`: the static geom types of the model)."""
     g = jnp.maximum(gid, 0)
-    gtype = jnp.asarray(np.asarray(mjx_model.geom_type), jnp.int32)[g]
     rot = data.geom_xmat[g]
     p = rot.T @ (hit - data.geom_xpos[g])
-    n_local = _normal_local(gtype, mjx_model.geom_size[g], p)
-    n_local = jnp.where(jnp.linalg.norm(n_local) > 0.5, n_local, -(rot.T @ ray_dir))
-    n = rot @ n_local
-    n = jnp.where(jnp.dot(n, ray_dir) > 0, -n, n)
-    cell = shading.cell[g]
-    q = jnp.floor((p - 0.5 * cell * n_local) / cell)
-    odd = jnp.mod(jnp.sum(q), 2.0) > 0.5
-    base = jnp.where((shading.pattern[g] == PATTERN_CHECKER) & odd, shading.rgb2[g], shading.rgb1[g])
+    v = rot.T @ ray_dir
     light, ambient, diffuse = scene_light(mjx_model)
-    lit = ambient + diffuse * jnp.maximum(0.0, -jnp.dot(n, light))
-    return jnp.clip(base * lit, 0.0, 1.0)
+    light_local = rot.T @ light
+    gtype = jnp.asarray(np.asarray(mjx_model.geom_type), jnp.int32)[g]
+    return shade(gtype, types, tuple(mjx_model.geom_size[g]), tuple(p), tuple(v), tuple(light_local), ambient,
+                 diffuse, shading.pattern[g], shading.cell[g], shading.rgb1[g], shading.rgb2[g])
 
 
 METHODS = ("scan", "unrolled", "mjx")
@@ -192,12 +120,6 @@ def render(mjx_model, data, camera, width: int, height: int, shading: Shading | 
         return _render(mjx_model, data, camera, width, height, shading, pixels_per_chunk, method, geoms, rgb)
 
 
-def _flat_shading(mjx_model) -> Shading:
-    rgba = jnp.where((jnp.asarray(mjx_model.geom_matid) >= 0)[:, None],
-                     mjx_model.mat_rgba[jnp.maximum(jnp.asarray(mjx_model.geom_matid), 0)], mjx_model.geom_rgba)
-    return Shading(rgba[:, :3], rgba[:, :3], jnp.zeros((mjx_model.ngeom,), jnp.int32), jnp.ones((mjx_model.ngeom,)))
-
-
 def _render(mjx_model, data, camera, width, height, shading, pixels_per_chunk, method, geoms, want_rgb):
     from mujoco import mjx
 
@@ -205,12 +127,10 @@ def _render(mjx_model, data, camera, width, height, shading, pixels_per_chunk, m
     if width <= 0 or height <= 0:
         raise ValueError(f"width/height: expected positive pixel counts, got {width} x {height}")
     if shading is None:
-        shading = _flat_shading(mjx_model)
+        shading = flat_shading(mjx_model)
     intr = camera_intrinsics(mjx_model, camera, width, height)
     body_of = jnp.asarray(np.asarray(mjx_model.geom_bodyid), jnp.int32)
     if method != "mjx":
-        from atgjax.sim import raycast
-
         geoms = raycast.renderable_geoms(mjx_model, VISIBLE_GROUPS) if geoms is None else _order(mjx_model, geoms)
         rgb, depth, gid = raycast.cast(mjx_model, data, _cam_id(mjx_model, camera), intr.fx, intr.fy, intr.cx, intr.cy,
                                        width, height, geoms, shading, want_rgb, unroll=method == "unrolled")
@@ -222,11 +142,12 @@ def _render(mjx_model, data, camera, width, height, shading, pixels_per_chunk, m
     rays_world = rays_cam @ cam_rot.T
     length = jnp.linalg.norm(rays_world, axis=-1)
     unit = rays_world / length[:, None]
+    types = tuple(sorted(set(np.asarray(mjx_model.geom_type).tolist()) & set(TYPE_ORDER)))
 
     def cast(vec):
         dist, gid = mjx.ray(mjx_model, data, cam_pos, vec, geomgroup=VISIBLE_GROUPS)
         hit = gid >= 0
-        rgb = _shade(mjx_model, data, shading, gid, cam_pos + dist * vec, vec) if want_rgb else jnp.zeros(3)
+        rgb = _shade_ray(mjx_model, data, shading, types, gid, cam_pos + dist * vec, vec) if want_rgb else jnp.zeros(3)
         return jnp.where(hit, rgb, 0.0), jnp.where(hit, dist, 0.0), jnp.where(hit, gid, -1)
 
     n_pix = unit.shape[0]
@@ -248,8 +169,6 @@ def _render(mjx_model, data, camera, width, height, shading, pixels_per_chunk, m
 
 def _order(mjx_model, geoms) -> tuple[int, ...]:
     """`geoms` (ids) checked and put in `mjx.ray`'s test order (by type, then id), so ties break the same way."""
-    from atgjax.sim import raycast
-
     allowed = raycast.renderable_geoms(mjx_model, VISIBLE_GROUPS)
     want = {int(g) for g in geoms}
     if not want <= set(allowed):
@@ -267,8 +186,6 @@ def visible_geoms(model, camera, width: int, height: int, margin_m: float = 0.01
     Host side: `model` is a `mujoco.MjModel`; use the result as `render(..., geoms=...)` (static).
     """
     import mujoco
-
-    from atgjax.sim import raycast
 
     if not isinstance(model, mujoco.MjModel):
         raise TypeError(f"model: expected a mujoco.MjModel, got {type(model).__name__}")
@@ -343,16 +260,12 @@ def render_reference(model, data, camera, width: int, height: int, renderer=None
 
 __all__ = [
     "METHODS",
-    "PATTERN_CHECKER",
-    "PATTERN_NONE",
     "RenderOutput",
-    "Shading",
     "VISIBLE_GROUPS",
     "camera_intrinsics",
     "camera_pose",
     "render",
     "render_batch",
     "render_reference",
-    "shading_from_model",
     "visible_geoms",
 ]

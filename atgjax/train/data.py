@@ -27,7 +27,8 @@ from flax import struct
 from atgjax.geometry.masks import dilate
 from atgjax.geometry.se3 import axis_angle_to_quat, quat_to_mat
 from atgjax.sim import procedural
-from atgjax.sim.render import camera_intrinsics, render, shading_from_model
+from atgjax.sim.render import camera_intrinsics, render
+from atgjax.sim.shading import shading_from_model
 from atgjax.utils.config import check_known_fields
 from atgjax.vision.alexnet import CONV_LAYERS, arch_spec, conv_layer
 from atgjax.vision.hierarchical import receptive_field_grid
