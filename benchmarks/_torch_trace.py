@@ -3,8 +3,9 @@
 Same semantics as `atgjax.vision.hierarchical_features` (ICRA'17 §III-A): masked forward, top-N filters by
 Σ log(1 + ·), `torch.autograd.grad` from each selected unit one layer down (the graph is kept), and for the
 localization a second forward with a guided-ReLU `autograd.Function`, then one backward pass to the whole image
-per feature slot (batched over the images: slot k of every image in one backward). Used only by
-`benchmarks/bench_features.py` (timing and a result check).
+per feature slot (batched over the images: slot k of every image in one backward). Used by
+`benchmarks/bench_features.py` (timing and a result check) and, as the independent reference of the trace, by
+`tests/test_hierarchical.py`.
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ import numpy as np
 
 
 def build(params: dict, arch: str, device: str):
-    """A callable (images (B, 3, H, W) preprocessed, masks_by_layer) -> dict of numpy arrays per slot."""
+    """A callable (images (B, 3, H, W) preprocessed, masks_by_layer, n_per_layer, guided_maps=False) -> dict of
+    numpy arrays per slot: ids (B, K, 3), response (B, K), uv (B, K, 2) px, and with guided_maps=True also
+    guided_map (B, K, H, W), Σ_colour |∂unit/∂image| (the map whose weighted mean pixel centre is uv)."""
     import torch
     import torch.nn.functional as F
 
@@ -57,7 +60,7 @@ def build(params: dict, arch: str, device: str):
         val, i = flat.max(1)
         return torch.stack([i // maps.shape[2], i % maps.shape[2]], 1), val
 
-    def run(images, masks, n_per_layer):
+    def run(images, masks, n_per_layer, guided_maps=False):
         n5, n4, n3 = n_per_layer
         b = images.shape[0]
         a = forward(images.requires_grad_(False), masks, torch.relu)
@@ -96,7 +99,7 @@ def build(params: dict, arch: str, device: str):
         h, w = images.shape[2:]
         rows = torch.arange(h, device=images.device, dtype=torch.float32) + 0.5
         cols = torch.arange(w, device=images.device, dtype=torch.float32) + 0.5
-        uvs = []
+        uvs, maps = [], []
         for layer, ch, yx, _, _ in slots:
             act = g_acts[layer - 1]
             (g,) = torch.autograd.grad(act, img, unit_cotangent(act, ch, yx, torch.ones(b, device=img.device)),
@@ -106,10 +109,15 @@ def build(params: dict, arch: str, device: str):
             u = (wgt * cols[None, None, :]).sum((1, 2)) / total
             v = (wgt * rows[None, :, None]).sum((1, 2)) / total
             uvs.append(torch.stack([u, v], 1))
-        return {
+            if guided_maps:
+                maps.append(wgt)
+        out = {
             "ids": torch.stack([s[4] for s in slots], 1).cpu().numpy(),
             "response": torch.stack([s[3] for s in slots], 1).detach().cpu().numpy(),
             "uv": torch.stack(uvs, 1).cpu().numpy(),
         }
+        if guided_maps:
+            out["guided_map"] = torch.stack(maps, 1).cpu().numpy()
+        return out
 
     return run

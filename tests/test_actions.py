@@ -1,4 +1,7 @@
-"""Action types in control-basis form, potentials φ_R / φ_V, goals, structural search."""
+"""Action types in control-basis form, potentials φ_R / φ_V, goals, structural search.
+
+Tolerances: measured 2026-12-19 (CPU) with a ~10x margin, never below float32 rounding (eps = 1.2e-7 relative).
+"""
 
 import jax
 import jax.numpy as jnp
@@ -44,12 +47,12 @@ def test_robot_visual_goals_and_potential():
     frame_quat = jnp.tile(jnp.array([1.0, 0, 0, 0]), (3, 1))
     g = A.action_goals(act, ids, xyz, valid, frame_pos, frame_quat)
     # Valid refs (0,0,0) and (1,0,0) (the third is unobserved): mean (0.5, 0, 0) + (0, 0.2, 0).
-    np.testing.assert_allclose(np.asarray(g.pos[0]), [0.5, 0.2, 0.0], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(g.pos[0]), [0.5, 0.2, 0.0], atol=2.4e-7)  # measured 3.0e-9
     np.testing.assert_array_equal(np.asarray(g.valid), [True, False, False, False])
     pos, quat, present = A.controlled_state(g, ids, xyz, valid, frame_pos, frame_quat)
     phi = A.action_potential(g, pos, quat, present)
     # Frame 2 sits at the origin: φ_R = 0.5² + 0.2² = 0.29.
-    np.testing.assert_allclose(float(phi), 0.29, rtol=1e-6)
+    np.testing.assert_allclose(float(phi), 0.29, rtol=3e-7)  # measured 2.9e-8
 
 
 def test_robot_proprio_goals_end_effector_and_body():
@@ -61,7 +64,7 @@ def test_robot_proprio_goals_end_effector_and_body():
         rp = A.RobotProprio.create([0], [[0.1, 0.0, 0.0]], reference=ref)
         g = A.action_goals(A.as_arrays(rp), jnp.zeros((1, 3), jnp.int32), jnp.zeros((1, 3)),
                            jnp.zeros((1,), bool), frame_pos, frame_quat)
-        np.testing.assert_allclose(np.asarray(g.pos[0]), expect, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(g.pos[0]), expect, atol=2.4e-7)  # measured ≤ 2.4e-8 (cos/sin of π/2)
         assert bool(g.valid[0]) and not bool(g.valid[1])
 
 
@@ -69,11 +72,11 @@ def test_visual_visual_goals_control_tool_features():
     ids, xyz, valid = _obs()
     vv = A.VisualVisual.create(tool_ids=[[1, 2, 3]], target_ids=[[[4, -1, -1]]], offset=[[0.0, 0.0, 0.05]], frame_id=1)
     g = A.action_goals(A.as_arrays(vv), ids, xyz, valid, jnp.zeros((2, 3)), jnp.tile(jnp.array([1.0, 0, 0, 0]), (2, 1)))
-    np.testing.assert_allclose(np.asarray(g.pos[0]), [1.0, 0.0, 0.05], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(g.pos[0]), [1.0, 0.0, 0.05], atol=2.4e-7)  # measured 7.5e-10
     pos, quat, present = A.controlled_state(g, ids, xyz, valid, jnp.zeros((2, 3)), jnp.zeros((2, 4)))
     np.testing.assert_allclose(np.asarray(pos[0]), [0.0, 0, 0])  # the tool feature (1,2,3) is at the origin
     # φ_V = 1² + 0.05² = 1.0025.
-    np.testing.assert_allclose(float(A.action_potential(g, pos, quat, present)), 1.0025, rtol=1e-6)
+    np.testing.assert_allclose(float(A.action_potential(g, pos, quat, present)), 1.0025, rtol=3e-7)  # 5.7e-8
 
 
 def test_phi_r_gradient_points_to_goal_and_orientation_term():
@@ -83,7 +86,8 @@ def test_phi_r_gradient_points_to_goal_and_orientation_term():
     q = se3.axis_angle_to_quat(jnp.array([1.0, 0, 0]), 0.6)[None]
     ident = jnp.array([[1.0, 0, 0, 0]])
     val = A.phi_r(goal, goal, jnp.array([True]), q, ident)
-    np.testing.assert_allclose(float(val), np.sin(0.3) ** 2, rtol=1e-5)  # 1 − cos²(θ/2) = sin²(θ/2)
+    # 1 − cos²(θ/2) = sin²(θ/2); measured 6.3e-8 absolute (about one float32 ulp of 1, lost in the cancellation)
+    np.testing.assert_allclose(float(val), np.sin(0.3) ** 2, rtol=0, atol=6e-7)
     assert float(A.phi_r(goal, goal, jnp.array([True]), -ident, ident)) == pytest.approx(0.0, abs=1e-7)
 
 
@@ -94,7 +98,13 @@ def test_structural_search_statistics_and_zero_cov():
     np.testing.assert_array_equal(np.asarray(same.pos), 0.0)
     cov = jnp.diag(jnp.array([1e-4, 4e-4, 0.0]))
     samples = jax.vmap(lambda k: A.search_noise(k, cov, 1)[0])(jax.random.split(jax.random.key(1), 4000))
-    np.testing.assert_allclose(np.cov(np.asarray(samples).T), np.asarray(cov), atol=3e-5)
+    # Sample covariance of n Gaussian draws: standard error of entry (i, j) = sqrt((Σ_ii Σ_jj + Σ_ij²) / (n − 1));
+    # measured 1.15 σ at most (1.0e-5 on Σ_yy = 4e-4); 4 σ allowed, and the zero-variance axis exactly 0.
+    n = samples.shape[0]
+    sigma = np.asarray(cov, np.float64)
+    stderr = np.sqrt((np.outer(np.diag(sigma), np.diag(sigma)) + sigma**2) / (n - 1))
+    err = np.abs(np.cov(np.asarray(samples, np.float64).T) - sigma)
+    assert np.all(err <= 4.0 * stderr), err / np.maximum(stderr, 1e-30)
     noisy = A.structural_search(jax.random.key(2), g, cov)
     assert np.all(np.asarray(noisy.pos[3]) == 0.0)  # invalid slot untouched
 

@@ -165,3 +165,37 @@ def test_unreadable_files_give_clear_errors(dataset, kind, content, match):
 def test_missing_root():
     with pytest.raises(FileNotFoundError, match="root"):
         scan_dataset("/nonexistent/rgbd-dataset")
+
+
+@pytest.mark.parametrize("kind,what", [("depthcrop", "depth"), ("maskcrop", "mask")])
+def test_depth_or_mask_of_another_size_than_the_rgb_crop(dataset, kind, what):
+    root, truth = dataset
+    path = root / "food_bag" / "food_bag_1" / f"food_bag_1_1_6_{kind}.png"
+    rgb = truth["food_bag_1_1_6"][0]  # 7 x 5 (rows x columns)
+    wrong = np.full((rgb.shape[0] + 1, rgb.shape[1]), 700 if kind == "depthcrop" else 255,
+                    np.uint16 if kind == "depthcrop" else np.uint8)
+    Image.fromarray(wrong).save(path)
+    rec = next(r for r in scan_dataset(root).records if r.name == "food_bag_1_1_6")
+    with pytest.raises(WashingtonFormatError) as err:
+        load_frame(rec)
+    msg = str(err.value)
+    # names the file, its size, and the RGB crop it disagrees with (width x height)
+    assert msg.startswith(f"{path}: {what} is 5x8 but the RGB crop ") and "food_bag_1_1_6_crop.png is 5x7" in msg
+    assert "\n" not in msg
+
+
+def test_missing_mask_is_an_error_unless_not_required(dataset):
+    root, truth = dataset
+    path = root / "food_bag" / "food_bag_2" / "food_bag_2_1_6_maskcrop.png"
+    path.unlink()
+    rec = next(r for r in scan_dataset(root).records if r.name == "food_bag_2_1_6")
+    with pytest.raises(WashingtonFormatError, match="food_bag_2_1_6: .* is missing") as err:
+        load_frame(rec)
+    assert str(path) in str(err.value)
+    frame = load_frame(rec, require_mask=False)  # the whole crop counts as object
+    assert frame.mask.shape == truth["food_bag_2_1_6"][0].shape[:2] and frame.mask.all()
+    path.mkdir()  # a folder where the mask should be
+    rec = next(r for r in scan_dataset(root).records if r.name == "food_bag_2_1_6")
+    with pytest.raises(WashingtonFormatError) as err:
+        load_frame(rec)
+    assert str(path) in str(err.value)

@@ -375,7 +375,7 @@ def work(tmp_path_factory):
 def test_fuzz_weights(fmt, work):
     loader = f"weights {fmt}"
     if fmt.endswith(".pth"):
-        pytest.importorskip("torch")
+        import torch  # noqa: F401  (make setup-dev installs it: missing, this fails instead of skipping)
     cases = {fc: Case(fmt, fc) for fc in (False, True)}
     valid = {fc: c.valid_bytes(work) for fc, c in cases.items()}
 

@@ -4,7 +4,8 @@
 - `guided_windows` for units of every layer, at the grid corners (windows leave the grid) and inside, equals a
   whole-image `jax.grad` through a from-scratch masked network whose ReLUs are `guided_relu`, written here,
   at the masked network input (the preprocessed image times the mask).
-- `hierarchical_features(backprop="windows")` equals the session-1 per-unit crop path ("crops").
+- `hierarchical_features` (windows) equals the session-1 per-unit crop path (`atgjax._reference.localisation`,
+  backprop "crops"), and so do the reference's other transposes and (within a pixel) its bfloat16 backward.
 """
 
 import jax
@@ -17,7 +18,31 @@ from atgjax.geometry import Camera
 from atgjax.vision import ARCH_SPECS, init_params, lrn, max_pool, preprocess
 from atgjax.vision import guided_windows as gw
 from atgjax.vision.guided import guided_relu
+from atgjax._reference.localisation import hierarchical_features_variant
 from atgjax.vision.hierarchical import hierarchical_features, masked_activations
+
+
+def test_guided_relu_backward_rule_hand_made():
+    # Guided backpropagation (Springenberg et al.; paper 000 §III-A2): the backward pass lets g through only where
+    # the forward input x > 0 AND g > 0. Every sign combination, with zeros on either side:
+    #   x:   2   3  -1  -4   0   0   5   1.5
+    #   g:   1  -2   3  -5   2  -1   0   0.25
+    #   ->   1   0   0   0   0   0   0   0.25   (plain ReLU's vjp: 1  -2  0  0  0  0  0  0.25)
+    x = jnp.array([2.0, 3.0, -1.0, -4.0, 0.0, 0.0, 5.0, 1.5])
+    g = jnp.array([1.0, -2.0, 3.0, -5.0, 2.0, -1.0, 0.0, 0.25])
+    y, vjp = jax.vjp(guided_relu, x)
+    np.testing.assert_array_equal(np.asarray(y), [2.0, 3.0, 0.0, 0.0, 0.0, 0.0, 5.0, 1.5])  # forward = max(x, 0)
+    np.testing.assert_array_equal(np.asarray(vjp(g)[0]), [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.25])
+    _, relu_vjp = jax.vjp(jax.nn.relu, x)
+    np.testing.assert_array_equal(np.asarray(relu_vjp(g)[0]), [1.0, -2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.25])
+    # Chained: d/dx of sum(c * guided_relu(w * x)) with the gate on the incoming cotangent c·1 (not on w):
+    # units 0, 1: x·w = 2·(-1) < 0 -> 0; 1·3 > 0 but c = -1 -> 0; unit 2: 0.5·2 > 0, c = 4 -> 4·w = 8.
+    w, c = jnp.array([-1.0, 3.0, 2.0]), jnp.array([1.0, -1.0, 4.0])
+    grad = jax.grad(lambda v: jnp.sum(c * guided_relu(w * v)))(jnp.array([2.0, 1.0, 0.5]))
+    np.testing.assert_array_equal(np.asarray(grad), [0.0, 0.0, 8.0])
+    # vmap and jit keep the rule (the custom_vjp batches elementwise)
+    batched = jax.jit(jax.vmap(lambda xi, gi: jax.vjp(guided_relu, xi)[1](gi)[0]))(x[:, None], g[:, None])
+    np.testing.assert_array_equal(np.asarray(batched[:, 0]), [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.25])
 
 
 @pytest.mark.parametrize("kernel,stride,groups,cin,cout", [(11, 4, 1, 3, 8), (5, 1, 2, 8, 6), (3, 1, 1, 4, 5)])
@@ -122,8 +147,8 @@ def test_windows_path_equals_crops_path():
     camera = Camera.from_fovy(45.0, size, size)
 
     def run(**kw):
-        return jax.jit(lambda r, d, m: hierarchical_features(params, r, d, m, camera, (2, 2, 2), **kw))(
-            rgb, depth, mask)
+        fn = hierarchical_features_variant if kw else hierarchical_features  # no keywords: production
+        return jax.jit(lambda r, d, m: fn(params, r, d, m, camera, (2, 2, 2), **kw))(rgb, depth, mask)
 
     crops = run(backprop="crops")
     assert np.asarray(crops.valid).sum() >= 6
@@ -139,4 +164,4 @@ def test_windows_path_equals_crops_path():
     np.testing.assert_array_equal(np.asarray(bf.ids), np.asarray(crops.ids))
     np.testing.assert_allclose(np.asarray(bf.uv), np.asarray(crops.uv), atol=1.0)
     with pytest.raises(ValueError, match="backprop"):
-        hierarchical_features(params, rgb, depth, mask, camera, backprop="nope")
+        hierarchical_features_variant(params, rgb, depth, mask, camera, backprop="nope")

@@ -17,10 +17,12 @@ from _boxes_scene import render_boxes
 from atgjax.geometry import Camera, cluster_masks, depth_to_points, segment_objects
 from atgjax.vision import ARCH_SPECS, init_params, lrn, max_pool, preprocess
 from atgjax.vision.guided import guided_relu
+from atgjax._reference.localisation import hierarchical_features_variant
 from atgjax.vision.hierarchical import hierarchical_features, layer_masks, num_features
 
 # One jitted entry point for every test: shapes and static options repeat, so compiles are shared.
-features = jax.jit(hierarchical_features, static_argnames=("n_per_layer", "arch", "crop"))
+features = jax.jit(hierarchical_features, static_argnames=("n_per_layer", "arch"))
+variant = jax.jit(hierarchical_features_variant, static_argnames=("n_per_layer", "arch", "backprop"))
 
 
 def _over_clusters(params, rgb, depth, masks, camera, point_masks, n_per_layer=(3, 3, 3), arch="caffenet"):
@@ -169,7 +171,7 @@ def test_crop_equals_whole_grid_vmap_and_features_on_boxes(caffenet):
     masks = cluster_masks(jnp.asarray(labels), 3, dilate_px=4)
     pmasks = (labels[None] == np.arange(3)[:, None, None]).astype(np.float32)
     batched = features_vmap(caffenet, rgb, depth, masks, camera, pmasks)
-    whole = features(caffenet, rgb, depth, masks[0], camera, crop=False, point_mask=pmasks[0])
+    whole = variant(caffenet, rgb, depth, masks[0], camera, point_mask=pmasks[0], backprop="whole")
     one = jax.tree_util.tree_map(lambda v: v[0], batched)
     for name in ("ids", "level", "valid"):
         np.testing.assert_array_equal(np.asarray(getattr(one, name)), np.asarray(getattr(whole, name)))
@@ -241,9 +243,9 @@ def test_pixels_outside_dilated_mask_change_nothing(caffenet):
     for name in ("ids", "level", "valid", "response", "uv", "xyz"):
         np.testing.assert_array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), err_msg=name)
     # The same for the crop path and whole grids (the masked input feeds every path; N = 1: small compiles).
-    for kw in (dict(backprop="crops"), dict(crop=False)):
-        fn = jax.jit(lambda r, d, kw=kw: hierarchical_features(caffenet, r, d, mask, camera, (1, 1, 1),
-                                                               point_mask=pmask, **kw))
+    for kw in (dict(backprop="crops"), dict(backprop="whole")):
+        fn = jax.jit(lambda r, d, kw=kw: hierarchical_features_variant(caffenet, r, d, mask, camera, (1, 1, 1),
+                                                                       point_mask=pmask, **kw))
         a, b = fn(rgb, depth), fn(rgb2, depth2)
         for name in ("ids", "response", "uv", "xyz", "valid"):
             np.testing.assert_array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), err_msg=name)
@@ -322,3 +324,57 @@ def test_bad_inputs_and_empty_mask(caffenet):
         args = dict(params=caffenet, rgb=rgb, depth=depth, mask=mask, camera=camera) | kw
         with pytest.raises(ValueError, match=name):
             hierarchical_features(**args)
+
+
+# ------------------------------------------------------------------------------------------- PyTorch reference
+def _torch_trace(params, rgb, mask, n_per_layer, arch):
+    """The trace by benchmarks/_torch_trace.py (torch.nn.functional pooling, LRN and convolutions, autograd,
+    a guided-ReLU `autograd.Function`), fed the same masked network input and per-layer masks (`layer_masks`,
+    hand-checked above) as ours. Returns its dict for the one image (ids, response, uv, guided_map)."""
+    import importlib.util
+    from pathlib import Path
+
+    import torch
+
+    from atgjax.vision.hierarchical import masked_activations, masked_input
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "_torch_trace.py"
+    spec = importlib.util.spec_from_file_location("_torch_trace", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    x = preprocess(jnp.asarray(rgb), arch)[0]
+    _, masks = masked_activations(params, x, jnp.asarray(mask), arch)
+    image = torch.from_numpy(np.asarray(masked_input(x, jnp.asarray(mask))).transpose(2, 0, 1)[None].copy())
+    layer_masks_t = [torch.from_numpy(np.array(masks[f"conv{j}"])[None]) for j in range(1, 6)]
+    with torch.enable_grad():
+        out = module.build(params, arch, "cpu")(image, layer_masks_t, n_per_layer, guided_maps=True)
+    return {k: v[0] for k, v in out.items()}
+
+
+# Measured 2026-12-19 (CPU, float32 on both sides, PyTorch 2.13): all ids equal; responses within 8.5e-7
+# (caffenet) and 1.5e-6 (torchvision) relative; pixels within 1.1e-5 px; the conv3 guided map within 3.3e-7 of its
+# peak, with the same 1849 non-zero pixels. Tolerances ~10x those.
+@pytest.mark.parametrize("arch,size,n_per_layer,key", [("caffenet", 99, (3, 3, 3), 0),
+                                                       ("torchvision", 67, (3, 2, 0), 1)])
+def test_matches_pytorch_trace(caffenet, arch, size, n_per_layer, key):
+    # The same programs as test_pictures_and_guided_map_centroid (caffenet, 99 px, N = (3, 3, 3), its conv3 slot's
+    # guided map) and test_matches_slow_reference (torchvision, 67 px): no compile of their own.
+    params = caffenet if arch == "caffenet" else init_params(jax.random.key(key), arch, include_fc=False)
+    rgb, depth, mask, pmask, camera, _, _ = _scene(size)
+    hf = features(params, rgb, depth, mask, camera, n_per_layer, arch, point_mask=pmask)
+    ref = _torch_trace(params, rgb, mask, n_per_layer, arch)
+    assert np.asarray(hf.valid).all()
+    np.testing.assert_array_equal(np.asarray(hf.ids), ref["ids"])  # every traced filter tuple
+    np.testing.assert_allclose(np.asarray(hf.response), ref["response"], rtol=2e-5, atol=0)
+    np.testing.assert_allclose(np.asarray(hf.uv), ref["uv"], rtol=0, atol=1e-4)  # px
+    if arch == "caffenet":
+        from atgjax.vision.hierarchical import guided_map
+
+        level = np.asarray(hf.level)
+        slot = int(np.nonzero(level == 3)[0][0])
+        gmap = np.asarray(jax.jit(guided_map, static_argnames=("slot", "n_per_layer", "arch"))(
+            params, rgb, mask, slot=slot))
+        tmap = ref["guided_map"][slot]
+        assert (tmap > 0).sum() > 100
+        np.testing.assert_array_equal(gmap > 0, tmap > 0)  # the same receptive field, the same guided zeros
+        np.testing.assert_allclose(gmap, tmap, rtol=0, atol=3e-6 * tmap.max())

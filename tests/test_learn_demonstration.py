@@ -106,3 +106,83 @@ def test_bad_shapes_name_the_field():
     with pytest.raises(ValueError, match="kind"):
         Step("XX")
     assert FRAMES == d.frame_names
+
+
+def _rewrite(folder, header, arrays=None, *, record_shapes=True):
+    """Rewrite a saved folder consistently, as a buggy writer would: the npz (if given), then demo.json with the
+    arrays' SHA-256, (optionally) their recorded shapes and the header digest recomputed, so that only the
+    loader's own checks can refuse it."""
+    import io
+
+    from atgjax.learn import demonstration as D
+    from atgjax.utils import sha256_bytes
+
+    npz_path = folder / header.get("arrays_file", "keyframes.npz")
+    if arrays is not None:
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        npz_path.write_bytes(buf.getvalue())
+        header["arrays_sha256"] = sha256_bytes(buf.getvalue())
+        if record_shapes:
+            header["shapes"] = {k: [list(v.shape), str(v.dtype)] for k, v in arrays.items()}
+    if "header_sha256" in header:
+        header["header_sha256"] = D._header_digest(header)
+    (folder / "demo.json").write_text(json.dumps(header))
+    return npz_path
+
+
+def _drop(arrays, key):
+    return {k: v for k, v in arrays.items() if k != key}
+
+
+@pytest.mark.parametrize("case", ["bad_json", "not_an_object", "wrong_format", "missing_array", "extra_array",
+                                  "shape_vs_record", "dtype_vs_record", "bad_shape", "bad_dtype", "missing_npz"])
+def test_bad_files_raise_demonstration_error_naming_the_file(case, tmp_path):
+    from atgjax.learn import DemonstrationError, DemonstrationNotFoundError
+
+    folder = save_demonstration(socket_demo(), tmp_path / "d")
+    head_path = folder / "demo.json"
+    header = json.loads(head_path.read_text())
+    npz_path = folder / header.get("arrays_file", "keyframes.npz")
+    with np.load(npz_path) as f:
+        arrays = {k: f[k] for k in f.files}
+    uv = arrays["feature_uv"]  # (T, C, K, 2) float32
+    # case -> (the file the message must name, what it must say)
+    if case == "bad_json":
+        head_path.write_text(head_path.read_text()[:-7])
+        want = (head_path, "is not valid UTF-8 JSON")
+    elif case == "not_an_object":
+        head_path.write_text("[1, 2]")
+        want = (head_path, "expected a JSON object, got list")
+    elif case == "wrong_format":
+        header["format"] = "something-else"
+        _rewrite(folder, header)
+        want = (head_path, "not an atgjax demonstration (format 'something-else')")
+    elif case == "missing_array":
+        _rewrite(folder, header, _drop(arrays, "feature_xyz"))
+        want = (npz_path, "arrays missing ['feature_xyz']")
+    elif case == "extra_array":
+        _rewrite(folder, header, {**arrays, "bogus": np.zeros(3, np.float32)})
+        want = (npz_path, "unexpected ['bogus']")
+    elif case == "shape_vs_record":  # the npz changed, its recorded shape not
+        _rewrite(folder, header, {**arrays, "feature_uv": uv[:, :, :-1]}, record_shapes=False)
+        want = (npz_path, f"array 'feature_uv' is float32{[*uv.shape[:2], uv.shape[2] - 1, 2]}, not the recorded "
+                          f"shape {list(uv.shape)}")
+    elif case == "dtype_vs_record":
+        _rewrite(folder, header, {**arrays, "feature_uv": uv.astype(np.float64)}, record_shapes=False)
+        want = (npz_path, "not the recorded shape")
+    elif case == "bad_shape":  # consistent everywhere, but not a (T, C, K, 2) array of pixels
+        _rewrite(folder, header, {**arrays, "feature_uv": np.concatenate([uv, uv[..., :1]], -1)})
+        want = (folder, "feature_uv")
+    elif case == "bad_dtype":
+        _rewrite(folder, header, {**arrays, "feature_ids": arrays["feature_ids"].astype(np.float32)})
+        want = (folder, "feature_ids")
+    else:
+        npz_path.unlink()
+        want = (npz_path, "missing")
+    with pytest.raises(DemonstrationError) as err:
+        load_demonstration(folder)
+    if case == "missing_npz":
+        assert isinstance(err.value, DemonstrationNotFoundError) and isinstance(err.value, FileNotFoundError)
+    msg = str(err.value)
+    assert msg.startswith(f"{want[0]}: ") and want[1] in msg and "\n" not in msg, (case, msg)

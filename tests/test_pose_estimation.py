@@ -84,58 +84,22 @@ def test_heldout_training_split():
     assert not allowed_same[0, 4] and allowed_same[0, 2]
 
 
-def fake_features(params, rgb, depth, mask, camera, n_per_layer=(3, 3, 0), arch="caffenet", point_mask=None):
-    """A stand-in for hierarchical_features (same signature and output type): the top-N5 masked conv5
-    channels at their argmax, plus N4 synthetic children per conv5 feature, located in 3-D through depth."""
-    from atgjax.geometry.camera import depth_to_points
-    from atgjax.vision import conv_activations, preprocess
-    from atgjax.vision.features_types import HierarchicalFeatures
-
-    n5, n4, _ = n_per_layer
-    c5 = conv_activations(params, preprocess(rgb[None], arch), arch, mask=mask[None])["conv5"][0]
-    h, w, _ = c5.shape
-    score = jnp.sum(jnp.log1p(c5), axis=(0, 1))
-    top = jnp.argsort(-score)[:n5]
-    flat = c5.reshape(h * w, -1)[:, top]
-    pos = jnp.argmax(flat, axis=0)
-    resp = jnp.max(flat, axis=0)
-    uv = jnp.stack([(pos % w + 0.5) * rgb.shape[1] / w, (pos // w + 0.5) * rgb.shape[0] / h], axis=-1)
-    ids = [jnp.stack([top, -jnp.ones_like(top), -jnp.ones_like(top)], -1)]
-    uvs, resps, levels = [uv], [resp], [jnp.full((n5,), 5)]
-    for k in range(n4):
-        ids.append(jnp.stack([top, (top * 7 + k) % 384, -jnp.ones_like(top)], -1))
-        uvs.append(jnp.clip(uv + jnp.asarray([2.0 * k - n4, 3.0 - k], jnp.float32)[None, :], 0.5, rgb.shape[0] - 0.5))
-        resps.append(resp / (k + 2.0))
-        levels.append(jnp.full((n5,), 4))
-    uv = jnp.concatenate(uvs)
-    points, ok = depth_to_points(depth, camera)
-    ij = jnp.floor(uv).astype(jnp.int32)
-    xyz = points[ij[:, 1], ij[:, 0]]
-    resp = jnp.concatenate(resps)
-    return HierarchicalFeatures(ids=jnp.concatenate(ids).astype(jnp.int32), level=jnp.concatenate(levels).astype(jnp.int32),
-                                response=resp, uv=uv, xyz=xyz, valid=(resp > 0) & ok[ij[:, 1], ij[:, 0]])
-
-
-def _feature_fn():
-    try:
-        from atgjax.vision import hierarchical_features  # noqa: F401
-        return None  # the real one
-    except ImportError:
-        return fake_features
+@pytest.fixture(scope="module")
+def quick_config(tmp_path_factory):
+    """The quick config a little smaller (6 labelled frames per elevation, 60° apart), its data in one folder."""
+    cfg = load_config(REPO / "configs" / "pose_estimation_quick.yaml")
+    cfg["data"]["root"] = str(tmp_path_factory.mktemp("pose_data"))
+    cfg["data"]["turntable"].update(frames_per_turn=36, label_every=6)
+    return cfg
 
 
 @pytest.fixture(scope="module")
-def quick_runs(tmp_path_factory):
+def quick_runs(quick_config, tmp_path_factory):
     from atgjax.studies.pose_estimation import run_from_config
 
-    cfg = load_config(REPO / "configs" / "pose_estimation_quick.yaml")
-    data_root = tmp_path_factory.mktemp("pose_data")
-    cfg["data"]["root"] = str(data_root)
-    # a little smaller than the quick config: 6 labelled frames per elevation (60° apart)
-    cfg["data"]["turntable"].update(frames_per_turn=36, label_every=6)
     out1, out2 = tmp_path_factory.mktemp("pose1"), tmp_path_factory.mktemp("pose2")
-    s1 = run_from_config(cfg, out1, feature_fn=_feature_fn())
-    s2 = run_from_config(cfg, out2, feature_fn=_feature_fn())
+    s1 = run_from_config(quick_config, out1)
+    s2 = run_from_config(quick_config, out2)
     return (s1, out1), (s2, out2)
 
 
@@ -182,6 +146,40 @@ def test_same_seed_same_result(quick_runs):
     assert s1["likelihood"] == s2["likelihood"]
 
 
+@pytest.mark.slow
+def test_query_frames_in_memory_are_found(quick_config, quick_runs, tmp_path, monkeypatch):
+    # The test frames (video 2) put into memory in place of video 4's (so the memory keeps its 24 aspects and
+    # every program its shapes: no compile beyond the quick runs'; the fit is off, it would need video 4): each
+    # query's own aspect is in memory. Nearest-neighbour methods must find it (0° on every frame: its own
+    # descriptor, cosine 1 / distance 0, is the nearest), and every method must beat a random same-object aspect.
+    from atgjax.studies import pose_estimation
+
+    split = protocol.split_train_test
+
+    def test_frames_in_memory(records, **kw):
+        train, test = split(records, **kw)
+        return [r for r in train if r.video == 1] + test, test
+
+    monkeypatch.setattr(pose_estimation.protocol, "split_train_test", test_frames_in_memory)
+    cfg = {**quick_config, "fit": {**quick_config["fit"], "enabled": False}}
+    s = pose_estimation.run_from_config(cfg, tmp_path)
+    assert s["dataset"]["n_memory"] == 2 * 2 * 6 and s["dataset"]["n_test"] == 2 * 6
+    methods = s["methods"]
+    chance = methods.pop("chance (random same-object aspect)")
+    assert chance["mean_deg"] > 45.0  # uniform over the same object's 12 memory angles: ~80° (0°, 60°, ... 180°)
+    for name in ("global conv5_max NN (cosine)", "depth-only NN (L2)"):
+        m = methods.pop(name)
+        assert m["median_deg"] == 0.0 and m["mean_deg"] == 0.0 and m["instance_accuracy"] == 1.0, (name, m)
+    assert len(methods) >= 2  # the hierarchical-CNN likelihood forms
+    for name, m in methods.items():
+        assert m["mean_deg"] < chance["mean_deg"] / 2, (name, m, chance)
+        assert m["median_deg"] == 0.0, (name, m)
+    # the per-frame rows: the nearest-neighbour methods' MAP aspect is the query frame itself
+    rows = [line.split(",") for line in (tmp_path / "results.csv").read_text().strip().splitlines()[1:]]
+    nn = [r for r in rows if r[0] == "depth-only NN (L2)"]
+    assert len(nn) == 12 and all(r[1] == r[6] for r in nn)
+
+
 def test_bad_config_keys():
     from atgjax.studies.pose_estimation import run_from_config
 
@@ -193,13 +191,11 @@ def test_bad_config_keys():
 
 @pytest.mark.slow
 def test_notebook_runs_at_toy_size(quick_runs, tmp_path, monkeypatch):
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    pytest.importorskip("ipykernel")
-    try:
-        from atgjax.vision import hierarchical_features  # noqa: F401
-    except ImportError:
-        pytest.skip("atgjax.vision.hierarchical_features is not available yet")
+    # the dev extra (make setup-dev) installs the notebook tools: a missing one fails here, never skips
+    import ipykernel  # noqa: F401
+    import nbclient
+    import nbformat
+
     monkeypatch.setenv("ATGJAX_NOTEBOOK_TOY", "1")
     monkeypatch.setenv("ATGJAX_NOTEBOOK_OUT", str(tmp_path / "out"))
     # the kernel is another process: share the suite's compile cache (the toy run has the fixture's shapes)

@@ -87,11 +87,14 @@ def test_gradient_through_the_simulation_matches_central_differences(setting):
     assert np.all(np.asarray(ok))
     # The move is real physics: the tips moved by about the commanded shift (a 10-step move is not settled),
     # and the loss is the mean squared tip error the module doc defines.
+    # (measured 2026-12-19: 0.952 and 0.947 of the commanded shift after the 10 steps)
     moved = np.asarray(tips) - setting.tip
-    assert np.all(np.linalg.norm(moved, axis=1) > 0.5 * np.linalg.norm(np.asarray(delta), axis=1))
-    np.testing.assert_allclose(loss, np.mean(np.sum((np.asarray(tips) - setting.targets) ** 2, axis=1)), rtol=1e-5)
-    # Every pair is found in every world, so θ acts only through mean_m θ_m: one gradient row per pair, all equal.
-    np.testing.assert_allclose(grad, np.broadcast_to(grad.mean(axis=0), grad.shape), rtol=1e-4, atol=1e-9)
+    assert np.all(np.linalg.norm(moved, axis=1) > 0.9 * np.linalg.norm(np.asarray(delta), axis=1))
+    # (measured: equal to float32 rounding, 0 relative error)
+    np.testing.assert_allclose(loss, np.mean(np.sum((np.asarray(tips) - setting.targets) ** 2, axis=1)), rtol=1e-6)
+    # Every pair is found in every world, so θ acts only through mean_m θ_m: one gradient row per pair, all equal
+    # (measured: bit-equal rows).
+    np.testing.assert_allclose(grad, np.broadcast_to(grad.mean(axis=0), grad.shape), rtol=1e-6, atol=0)
     assert np.linalg.norm(grad) > 1e-3  # θ is ~1 cm off: a gradient of order 2 * 1 cm / M
     # Central differences (h = 1 mm moves the command by h / M, M = 3 pairs): with the rows equal, the gradient is
     # the 3 components of one row, each checked along its own axis (pair 0), plus one seeded direction mixing all
@@ -106,8 +109,11 @@ def test_gradient_through_the_simulation_matches_central_differences(setting):
     fd = np.array([(setting.loss_grad(theta + h * e)[0] - setting.loss_grad(theta - h * e)[0]) / (2 * h)
                    for e in directions])
     ad = np.array([np.sum(grad * e) for e in directions])  # the directional derivatives the gradient predicts
-    assert np.linalg.norm(fd[:3] - ad[:3]) <= 0.02 * np.linalg.norm(grad[0]), (ad, fd)  # measured ~1e-4
-    assert abs(fd[3] - ad[3]) <= 0.02 * np.linalg.norm(grad), (ad, fd)
+    # Measured 2026-12-19 (CPU): |fd - ad| = 9.9e-5 |grad row| along the axes and 4.3e-5 |grad| along the mixed
+    # direction, the O(h²) truncation of the differences (float32 rounding of the loss contributes ~3e-7 |grad|);
+    # the bounds keep a ~10x margin.
+    assert np.linalg.norm(fd[:3] - ad[:3]) <= 1e-3 * np.linalg.norm(grad[0]), (ad, fd)
+    assert abs(fd[3] - ad[3]) <= 5e-4 * np.linalg.norm(grad), (ad, fd)
 
 
 @pytest.mark.slow
@@ -116,8 +122,9 @@ def test_padding_worlds_have_no_effect(setting):
     first, g_first, _ = setting.loss_grad(setting.theta, (1.0, 0.0))
     second, g_second, _ = setting.loss_grad(setting.theta, (0.0, 1.0))
     # mean over the two worlds = the average of each world alone (same program: the weight is an array)
-    np.testing.assert_allclose(both, (first + second) / 2, rtol=1e-5)
-    np.testing.assert_allclose(g_both, (g_first + g_second) / 2, rtol=1e-4, atol=1e-9)
+    # (measured: the loss exactly, the gradient to 3e-8 of its largest component: float32 rounding)
+    np.testing.assert_allclose(both, (first + second) / 2, rtol=1e-6)
+    np.testing.assert_allclose(g_both, (g_first + g_second) / 2, rtol=0, atol=5e-7 * np.abs(g_both).max())
     assert abs(first - second) > 1e-6  # the two worlds differ, so the mask is really selecting
 
 

@@ -92,21 +92,47 @@ def test_batch_equals_loop(box):
     assert not np.array_equal(np.asarray(out.geom_id[0]), np.asarray(out.geom_id[1]))
 
 
-@pytest.mark.skipif(not _egl_available(), reason="mujoco.Renderer needs an OpenGL (EGL) context")
 @pytest.mark.parametrize("name", sim.SCENES)
 def test_depth_and_segmentation_match_mujoco_renderer(name):
+    # At the study's observation size (99 x 99, PerceptionConfig), per geom. Measured 2026-12-19 (CPU, EGL):
+    # every geom of >= 20 pixels has IoU >= 0.996 with mujoco.Renderer's segmentation (1 pixel of 282 on the drill
+    # body, 1 of 374 on the forearm capsule); smaller geoms (1-10 px: fingers, bolt, socket, drill chuck and tip)
+    # differ by at most 1 pixel; 99.97% of all pixels agree; per-geom median |Δdepth| <= 2.0e-4 m (the forearm
+    # capsule, which OpenGL draws tessellated), <= 1.8e-7 m on the flat boxes (table, plate, ratchet head). The
+    # bounds keep a margin above those.
+    # mujoco.Renderer must work: MUJOCO_GL=egl runs here and in CI, so a missing context is a failure, not a skip.
+    assert _egl_available(), f"mujoco.Renderer: no OpenGL context (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r})"
+    width = height = 99
     model = sim.build_model(name)
     mjx_model = mjx.put_model(model)
     worlds = sim.make_worlds(model, n_worlds=1, mjx_model=mjx_model)
-    out = sim.render_batch(mjx_model, worlds.data, sim.HEAD_CAMERA, W, H, sim.shading_from_model(model))
+    out = sim.render_batch(mjx_model, worlds.data, sim.HEAD_CAMERA, width, height, sim.shading_from_model(model))
     m, d = sim.to_mujoco_data(model, worlds, 0)
-    ref = sim.render_reference(m, d, sim.HEAD_CAMERA, W, H)
-    depth = np.asarray(out.depth[0])
-    gid = np.asarray(out.geom_id[0])
+    ref = sim.render_reference(m, d, sim.HEAD_CAMERA, width, height)
+    depth, gid = np.asarray(out.depth[0]), np.asarray(out.geom_id[0])
+    ref_gid = ref["geom_id"]
+    assert gid.shape == ref_gid.shape == (height, width)
+    assert np.mean(gid == ref_gid) >= 0.999
+    geoms = sorted((set(np.unique(ref_gid).tolist()) | set(np.unique(gid).tolist())) - {-1})
     table = model.geom("table").id
-    objects = (ref["geom_id"] >= 0) & (ref["geom_id"] != table) & (gid >= 0)
-    assert objects.sum() >= 10
+    assert len(geoms) >= 8 and table in geoms  # hand, tool, target and table in view
+
+    def iou(a, b):
+        return (a & b).sum() / (a | b).sum()
+
+    for g in geoms:
+        ours, theirs = gid == g, ref_gid == g
+        label = (name, model.geom(g).name)
+        assert ours.any() and theirs.any(), label  # every geom seen by one renderer is seen by the other
+        if theirs.sum() >= 20:
+            assert iou(ours, theirs) >= 0.98, (label, iou(ours, theirs))
+        else:
+            assert abs(int(ours.sum()) - int(theirs.sum())) <= 1 and (ours & theirs).any(), label
+        both = ours & theirs
+        assert np.median(np.abs(depth[both] - ref["depth"][both])) <= 1e-3, label
+    objects = (ref_gid >= 0) & (ref_gid != table) & (gid >= 0)
     assert np.median(np.abs(depth[objects] - ref["depth"][objects])) <= DEPTH_MEDIAN_TOL_M
-    # segmentation: the same geom on (almost) every pixel; edges may differ by a pixel
-    assert np.mean(gid == ref["geom_id"]) > 0.97
+    # The check can fail: the largest object's segment moved by one pixel falls below the IoU bound.
+    big = max((g for g in geoms if g != table), key=lambda g: (ref_gid == g).sum())
+    assert iou(np.roll(gid == big, 1, axis=1), ref_gid == big) < 0.98
     assert np.all(np.asarray(out.rgb) >= 0) and np.all(np.asarray(out.rgb) <= 1)

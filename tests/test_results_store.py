@@ -107,4 +107,7 @@ def test_read_csv_refuses_partial_rows_and_bad_headers(tmp_path):
         path.write_text(content)
         with pytest.raises(R.ResultsError) as err:
             R.read_csv(path)
-        assert str(path) in str(err.value), name
+        msg = str(err.value)
+        assert msg.startswith(f"{path}: ") and "\n" not in msg, (name, msg)
+        if name in ("bad_header", "no_header"):  # says which columns it expected, and what it found
+            assert f"expected the columns {','.join(R.TRIAL_COLUMNS)}, got " in msg, msg

@@ -10,12 +10,21 @@ from mujoco import mjx
 
 from atgjax import sim
 from atgjax.actions.controllers import PotentialController, hand_ctrl
-from atgjax.sim.scenes import HAND_HOME_M
+from atgjax.sim.scenes import DIMENSIONS, HAND_HOME_M
+from atgjax.studies.socket_config import default_config
 
 # Same controller, batch size (3 worlds) and step counts as tests/test_controllers.py: one compile serves both files.
 N_STEPS, CONTROL_EVERY = 300, 10
-# MJX (float32, JAX solver) vs C MuJoCo (float64): joint positions over 100 steps of contact-rich motion.
-QPOS_TOL_M = 1.5e-3
+# MJX (float32, JAX solver) vs C MuJoCo (float64) replaying the same controls, every one of the N_STEPS steps of
+# contact-rich motion (the socket lowered over the bolt), per world. Measured 2026-12-19 (CPU, 3 worlds): socket tip
+# 0.61 / 0.54 / 0.47 mm apart at most (a transient at step 2, where MJX's weld rows settle the held ratchet
+# differently from C MuJoCo's; < 0.2 mm after step 200), hand slides + ratchet position 0.58 mm, ratchet orientation
+# 2.9e-3 rad, hand hinges 9.2e-5 rad. The tolerances keep a ~1.3-1.7x margin and stay below the 1 mm radial
+# clearance of the seated socket over the bolt: a deviation of the clearance's size would change whether it seats.
+TIP_TOL_M = 0.8e-3
+QPOS_TOL_M = 0.8e-3  # hand slides and the ratchet's position, metres
+ORIENT_TOL_RAD = 5e-3  # ratchet orientation; x the 0.138 m ratchet origin -> socket tip lever arm: 0.69 mm at the tip
+HINGE_TOL_RAD = 5e-4  # hand hinges (measured 9.2e-5)
 # Open loop, every scene: SCENE_STEPS steps from a C state settled for SETTLE_STEPS (objects resting on their
 # contacts), both hands driven to new targets. Every qpos entry (slides / free positions metres, hinges radians,
 # quaternion components) within SCENE_QPOS_TOL (measured 2026-12-17: ratchet_task 2.1e-5, drill 8e-8), or
@@ -25,6 +34,8 @@ QPOS_TOL_M = 1.5e-3
 SETTLE_STEPS, SCENE_STEPS = 100, 20
 SCENE_QPOS_TOL = 1e-4
 WELD_QPOS_TOL = 3e-3
+# The study's success: the socket tip within metric.seated_tol_m of its seated target.
+SEATED_TOL_M = default_config()["metric"]["seated_tol_m"]
 # Static hanging load (N) against m·g from the C model's masses, after 2 s at rest.
 FORCE_TOL_N = 1e-3
 
@@ -55,7 +66,10 @@ def seated():
 def test_socket_seats_over_bolt_with_contacts(seated):
     model, _, _, _, _, (final, _, traj) = seated
     err = np.asarray(sim.socket_error(model, final.data))
-    assert np.all(err < 0.003), err  # seated: tip on the bolt axis (1 mm clearance) on the plate
+    # seated as the study counts it (metric.seated_tol_m, 2 mm: tip on the bolt axis within its 1 mm clearance, on
+    # the plate); measured 1.14-1.17 mm
+    assert np.all(err <= SEATED_TOL_M), err
+    assert np.all(np.asarray(sim.is_seated(model, final.data, SEATED_TOL_M)))
     # the socket really pushed against something: the wrist force changed from the hanging-load value
     fz = np.asarray(traj.wrist_force_body[:, :, 0, 2])
     assert np.all(np.abs(fz[:, -1] - fz[:, 0]) > 0.5)
@@ -64,17 +78,47 @@ def test_socket_seats_over_bolt_with_contacts(seated):
 @pytest.mark.slow
 def test_mjx_matches_c_mujoco_replaying_the_controls(seated):
     model, _, worlds, _, _, (_, _, traj) = seated
+    assert traj.qpos.shape[1] == N_STEPS
+    lever_m = np.linalg.norm(DIMENSIONS["socket_tip_in_ratchet"])  # ratchet origin -> socket tip
+    assert TIP_TOL_M < DIMENSIONS["socket_radial_clearance"]
+    assert ORIENT_TOL_RAD * lever_m < DIMENSIONS["socket_radial_clearance"]
+    free = model.jnt_qposadr[model.joint("ratchet_free").id]
+    positions = np.r_[0:3, free : free + 3]  # right-hand slides and the ratchet's position (metres)
+    hinges = np.r_[3:9]  # right-hand rx, ry, rz and fingers (radians)
+    tip_site = model.site("socket_tip").id
     for i in range(worlds.n_worlds):
         m, d = sim.to_mujoco_data(model, worlds, i)
         ref = []
-        for t in range(100):
+        for t in range(N_STEPS):
             d.ctrl[:] = np.asarray(traj.ctrl[i, t])
             mujoco.mj_step(m, d)
             ref.append(d.qpos.copy())
         ref = np.array(ref)
-        got = np.asarray(traj.qpos[i, :100])
-        positions = np.r_[0:3, 18:21]  # right-hand slides and the ratchet's position
-        assert np.abs(got[:, positions] - ref[:, positions]).max() < QPOS_TOL_M
+        got = np.asarray(traj.qpos[i], np.float64)
+        assert np.abs(got[:, positions] - ref[:, positions]).max() < QPOS_TOL_M, i
+        assert np.abs(got[:, hinges] - ref[:, hinges]).max() < HINGE_TOL_RAD, i
+        angle = _quat_angle(got[:, free + 3 : free + 7], ref[:, free + 3 : free + 7])
+        assert angle.max() < ORIENT_TOL_RAD, (i, angle.max())
+        tip_gap = np.linalg.norm(_site_positions(m, got, tip_site) - _site_positions(m, ref, tip_site), axis=1)
+        assert tip_gap.max() < TIP_TOL_M, (i, tip_gap.max(), int(tip_gap.argmax()))
+        assert np.abs(ref[-1, positions] - ref[0, positions]).max() > 0.01  # the hand really moved (cm)
+
+
+def _quat_angle(q1, q2):
+    """(T,) rotation angle (rad) between unit quaternions (T, 4) (q and −q are the same rotation)."""
+    dot = np.abs(np.sum(q1 * q2, -1)) / (np.linalg.norm(q1, axis=-1) * np.linalg.norm(q2, axis=-1))
+    return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
+
+
+def _site_positions(model, qpos, site):
+    """(T, 3) world position of `site` for each row of qpos (T, nq), by C MuJoCo's forward kinematics (float64)."""
+    d = mujoco.MjData(model)
+    out = []
+    for q in qpos:
+        d.qpos[:] = q
+        mujoco.mj_kinematics(model, d)
+        out.append(d.site_xpos[site].copy())
+    return np.array(out)
 
 
 @pytest.mark.slow

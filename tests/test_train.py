@@ -8,14 +8,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-pytest.importorskip("mujoco")
-
-from atgjax.train import data as D  # noqa: E402
-from atgjax.train import loop  # noqa: E402
-from atgjax.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint  # noqa: E402
-from atgjax.train.losses import LossConfig, pair_batch_loss  # noqa: E402
-from atgjax.vision import weights as W  # noqa: E402
-from atgjax.vision.alexnet import init_params  # noqa: E402
+from atgjax.train import data as D
+from atgjax.train import loop
+from atgjax.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from atgjax.train.losses import LossConfig, pair_batch_loss
+from atgjax.vision import weights as W
+from atgjax.vision.alexnet import init_params
 
 TINY = {"experiment": "train_view_consistent", "steps": 4, "batch_pairs": 1,
         "optimizer": {"learning_rate": 1e-3, "warmup_steps": 1},

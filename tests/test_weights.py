@@ -66,7 +66,7 @@ def test_torchvision_formats_agree(fixture, tmp_path):
     np.savez(tmp_path / "sd.npz", **state_dict)
     _save_safetensors(tmp_path / "sd.safetensors", state_dict)
     digests = {vision.params_sha256(vision.load_torchvision_alexnet(tmp_path / f)) for f in ("sd.npz", "sd.safetensors")}
-    torch = pytest.importorskip("torch")
+    import torch  # a test dependency (make setup-dev): missing, this fails instead of skipping
     torch.save({k: torch.from_numpy(v) for k, v in state_dict.items()}, tmp_path / "sd.pth")
     digests.add(vision.params_sha256(vision.load_torchvision_alexnet(tmp_path / "sd.pth")))
     assert len(digests) == 1
@@ -228,7 +228,7 @@ class _NotWeights:
 
 
 def test_pth_that_is_not_a_state_dict(tmp_path, fixture):
-    torch = pytest.importorskip("torch")
+    import torch  # a test dependency (make setup-dev): missing, this fails instead of skipping
     torch.save(_NotWeights(), tmp_path / "object.pth")  # arbitrary class: weights_only refuses to unpickle it
     with pytest.raises(ValueError, match="object.pth: cannot read as a PyTorch state_dict"):
         vision.load_torchvision_alexnet(tmp_path / "object.pth")
@@ -316,7 +316,7 @@ def test_fc7_vs_pytorch_with_narrow_fc(fixture, tmp_path, monkeypatch, size):
     → fc6 → ReLU → fc7 → ReLU. The fc widths are narrowed to 8 (fc6's 9216 inputs kept) to stay small."""
     import dataclasses
 
-    torch = pytest.importorskip("torch")
+    import torch  # a test dependency (make setup-dev): missing, this fails instead of skipping
     from torch import nn
 
     from atgjax.vision import alexnet

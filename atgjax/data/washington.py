@@ -177,8 +177,8 @@ def scan_dataset(
     """
     root = Path(root)
     if not root.is_dir():
-        raise WashingtonNotFoundError(f"root: no such folder {str(root)!r} (expected "
-                                      f"ROOT/<category>/<category>_<instance>/)")
+        what = "is a file, not a folder" if root.exists() else "no such folder"
+        raise WashingtonNotFoundError(f"root: {str(root)!r} {what} (expected ROOT/<category>/<category>_<instance>/)")
     keep_videos = {int(v) for v in videos}
     skipped: list[str] = []
     groups: dict[tuple, dict] = {}
