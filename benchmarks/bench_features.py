@@ -5,13 +5,16 @@
 Ours: `jax.jit(jax.vmap(hierarchical_features))` over a batch of 227² CaffeNet views, N = (3, 3, 3) (39
 features), in variants side by side (the "variant" field of each row):
 
-- "windows": the default, exact-window guided backprop batched over units (`atgjax.vision.guided_windows`),
-  transposes "auto"; at the largest batch (on the CPU the largest up to 16) also its knobs: "windows matmul"
+- "windows": production (`hierarchical_features`: exact-window guided backprop batched over units,
+  `atgjax.vision.guided_windows`, transposes "auto"); at the largest batch (on the CPU the largest up to 16) also
+  the reference forms' knobs (`atgjax._reference.localisation.hierarchical_features_variant`): "windows matmul"
   (conv1 space-to-depth, the rest matmul + col2im: auto on the CPU), "windows bf16" (auto, bfloat16 transposed
   convolutions; error in pixels vs float32 reported), "windows s2d+conv" (auto elsewhere), "windows conv"
   (every transpose an XLA transposed convolution, conv1 lhs-dilated); the one equal to auto here is left out;
-- "crops": session 1's per-unit receptive-field crops (`backprop="crops"`), batch 1 / 16 / 125 (CPU: 1 / 16);
-- stages at that batch: "stage forward" (masked forward only) and "stage forward+trace" (no localization).
+- "crops": the reference's per-unit receptive-field crops (`backprop="crops"`, session 1's path), batch 1 / 16 /
+  125 (CPU: 1 / 16);
+- stages at that batch: "stage forward" (masked forward only) and "stage forward+trace" (the reference with
+  `backprop="none"`: no localization).
 
 Each row reports ids agreement and the max pixel difference against the "crops" path (same device, same
 inputs) as `vs_crops_ids` / `vs_crops_max_uv_px`. Optional variants stop once the run passes `BUDGET_S` (75 s,
@@ -70,6 +73,7 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
 
     from atgjax.geometry import Camera
     from atgjax.vision import init_params, preprocess
+    from atgjax._reference.localisation import hierarchical_features_variant
     from atgjax.vision.hierarchical import hierarchical_features, masked_activations, masked_input
 
     t_start = time.perf_counter()
@@ -86,8 +90,9 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
     params = init_params(jax.random.key(0), "caffenet", include_fc=False)
     camera = Camera.from_fovy(45.0, size, size)
 
-    # (name, hierarchical_features keywords, batches it runs at, required); optional ones in priority order,
-    # leaving out the knob setting that equals "auto" on this platform (CPU: s2d + matmul, else s2d + conv).
+    # (name, hierarchical_features_variant keywords (none: production), batches it runs at, required); optional
+    # ones in priority order, leaving out the knob setting that equals "auto" on this platform (CPU: s2d + matmul,
+    # else s2d + conv).
     knobs = [("windows matmul", dict(transpose=("s2d", "matmul", "matmul", "matmul", "matmul"))),
              ("windows bf16", dict(backward_dtype=jnp.bfloat16)),
              ("windows s2d+conv", dict(transpose=("s2d", "conv", "conv", "conv", "conv"))),
@@ -103,8 +108,8 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
 
     def fn_for(name, kw):
         if name not in fns:
-            fns[name] = jax.jit(jax.vmap(lambda r, d, m: hierarchical_features(params, r, d, m, camera, N_PER_LAYER,
-                                                                             "caffenet", **kw)))
+            fn = hierarchical_features_variant if kw else hierarchical_features
+            fns[name] = jax.jit(jax.vmap(lambda r, d, m: fn(params, r, d, m, camera, N_PER_LAYER, "caffenet", **kw)))
         return fns[name]
 
     forward_only = jax.jit(jax.vmap(lambda r, m: masked_activations(params, preprocess(r, "caffenet")[0], m,

@@ -4,11 +4,12 @@ next action's goals) beside a plain NumPy/networkx planner doing the same update
 Graphs: the drill construction (31 nodes, 32 edges) and synthetic ATG sets of 10³ / 10⁴ nodes (demonstration
 chains of 5 aspects, one equivalence link per chain, one random cross edge per node). C = 3 clusters.
 Every timed call gets a different goal, belief and observation (cycled from 16 precomputed inputs); a
-1,000-call loop counts compiles of `plan_step` (goal: zero after the first). Variants side by side: the
-scatter planner (plain `freeze`) and the fused planner (`with_plan_tables`: per-node tables, a static
-provable sweep bound; fori_loop unroll 1 / all; dense table sweeps, scatter-min sweeps, or fused 2- / 3-link
-relaxations), each timed per call from Python and per step inside a
-jitted `lax.scan` (what a user's own jitted control loop pays).
+1,000-call loop counts compiles of `plan_step` (goal: zero after the first). Variants side by side: production
+`plan_step` on the scatter planner (plain `freeze`: the CPU's path) and on the fused planner ("fused-unrolled":
+`with_plan_tables`, per-node tables, a static provable sweep bound, every dense sweep unrolled: the GPU's path),
+and the reference sweep forms of `atgjax._reference.planner_variants` over the same tables (fori_loop unroll 1,
+scatter-min sweeps, fused 2- / 3-link relaxations), each timed per call from Python and per step inside a jitted
+`lax.scan` (what a user's own jitted control loop pays).
 """
 
 from __future__ import annotations
@@ -143,9 +144,17 @@ class ReferencePlanner:
 
 
 # (name, fori_loop unroll of the static sweeps (None: the while-loop scatter planner; -1: all), sweep mode,
-# links per fused relaxation)
-VARIANTS = (("scatter", None, None, 1), ("fused", 1, "table", 1), ("fused-unrolled", -1, "table", 1),
-            ("fused-scatter-sweeps", 1, "scatter", 1), ("fused-2hop", 1, "table", 2), ("fused-3hop", 1, "table", 3))
+# links per fused relaxation): "scatter" and "fused-unrolled" are production `plan_step` (without / with plan
+# tables), the others the reference forms of `atgjax._reference.planner_variants.VARIANTS`.
+PRODUCTION = (("scatter", None, None, 1), ("fused-unrolled", -1, "table", 1))
+
+
+def _variants():
+    from atgjax._reference.planner_variants import VARIANTS as REFERENCE
+
+    return PRODUCTION + tuple((name, *form) for name, form in REFERENCE.items())
+
+
 SCAN_STEPS = 64  # plan_steps per lax.scan in the in-jit measurement
 EXACT_BOUND_MAX_NODES_CPU = 2000  # above this, on a CPU, the sweep bound is estimated from sampled goals
 
@@ -173,6 +182,7 @@ def _run_case(name, g, n_calls, repeats, ref_repeats, scan_repeats, device, scan
 
     from atgjax.actions import as_arrays
     from atgjax.graph import Observation, PlannerParams, plan_step
+    from atgjax._reference.planner_variants import plan_step_variant
     from atgjax.graph.planner import _plan_step, _plan_step_jit
 
     cap = g.num_nodes
@@ -212,15 +222,15 @@ def _run_case(name, g, n_calls, repeats, ref_repeats, scan_repeats, device, scan
     t_floor = time_fn(lambda: block(floor_fn(datg_new, *dev_inputs[0], params)), repeats=repeats, warmup=3)
     rows.append(case(f"{name} dispatch floor (same args, trivial body)", g.num_nodes, t_floor, "numpy+networkx",
                      t_ref, **common))
-    for variant, unroll, mode, hops in VARIANTS:
+    for variant, unroll, mode, hops in _variants():
         if hops >= 3 and g.num_nodes >= 10000:
             continue  # (N, D, D+1, D+1) = 9e6-element relaxations: minutes on a CPU, compile time on a GPU
         datg = datg_old if unroll is None else datg_new
         u = 1 if unroll is None else (datg.plan_sweeps if unroll < 0 else unroll)
         mode = mode or "table"
-        public = unroll is None or (unroll == 1 and mode == "table" and hops == 1)
-        fn = (lambda d, b, o, a, h, goal, p: plan_step(d, b, o, a, h, goal, p)) if public else \
-            jax.jit(functools.partial(_plan_step, sweep_unroll=u, sweep_mode=mode, sweep_hops=hops))
+        public = variant in {name for name, *_ in PRODUCTION}
+        step_fn = _plan_step if public else functools.partial(plan_step_variant, unroll=u, mode=mode, hops=hops)
+        fn = (lambda d, b, o, a, h, goal, p: plan_step(d, b, o, a, h, goal, p)) if public else jax.jit(step_fn)
         counter = {"i": 0}
 
         def ours(fn=fn, datg=datg):
@@ -242,11 +252,10 @@ def _run_case(name, g, n_calls, repeats, ref_repeats, scan_repeats, device, scan
             recompiles = cache_size() - before if before >= 0 else None
 
         @jax.jit
-        def scan_plan(datg, b0, xs, params, u=u, mode=mode, hops=hops):
+        def scan_plan(datg, b0, xs, params, step_fn=step_fn):
             def body(b, x):
                 o, a, goal = x
-                r = _plan_step(datg, b, o, a, jnp.asarray(True), goal, params, sweep_unroll=u, sweep_mode=mode,
-                               sweep_hops=hops)
+                r = step_fn(datg, b, o, a, jnp.asarray(True), goal, params)
                 return r.belief, (r.edge_id, r.cost, r.converged)
 
             return jax.lax.scan(body, b0, xs)
@@ -270,7 +279,7 @@ def _run_case(name, g, n_calls, repeats, ref_repeats, scan_repeats, device, scan
         extra = dict(common, variant=variant, agree=f"{agree}/{N_INPUTS}", converged=f"{conv}/{N_INPUTS}",
                      same_edges_as_scatter=edges == first_edges, reference_p99_s=t_ref["p99_s"],
                      call="plan_step" if public else
-                     f"jit(_plan_step, sweep_unroll={u}, sweep_mode={mode!r}, sweep_hops={hops})")
+                     f"jit(_reference.planner_variants.plan_step_variant, unroll={u}, mode={mode!r}, hops={hops})")
         if unroll is not None:
             extra.update(sweeps=datg.plan_sweeps, sweep_bound=bound_how, tables_s=tables_s,
                          degree=int(datg.out_links.shape[1]), in_degree=int(datg.in_edges.shape[1]))
@@ -307,9 +316,10 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
                   note="ours: jitted plan_step incl. Bayes filter; 'per call' = from Python, one call at a time; "
                        f"'in-jit step' = a jitted lax.scan of {SCAN_STEPS} plan_steps (16 at 10^4 in a CPU --quick "
                        "run; changing goals, beliefs, observations) / its length; variants: scatter = the while-loop "
-                       "scatter planner, fused = plan tables + static sweep bound (fori_loop unroll 1 or all; dense "
-                       "table sweeps, scatter-min sweeps, or fused 2- / 3-link relaxations; 3-link skipped at 10^4); "
-                       "seconds")
+                       "scatter planner (production without plan tables), fused-unrolled = plan tables + static sweep "
+                       "bound, every dense sweep unrolled (production with plan tables); references (atgjax._reference"
+                       ".planner_variants): fused = fori_loop unroll 1, fused-scatter-sweeps = scatter-min sweeps, "
+                       "fused-2hop / -3hop = fused 2- / 3-link relaxations (3-link skipped at 10^4); seconds")
 
 
 if __name__ == "__main__":

@@ -3,8 +3,8 @@
     atgjax bench render [--quick] [--json benchmarks/results/render-<device>-<date>.json]
 
 The socket-placement scene from the head camera at 227 x 227 for a batch of worlds (paper-grid perturbations).
-Variants side by side (same worlds, same run): method "mjx" (the original: one `mjx.ray` per pixel), "scan"
-(the default whole-image caster), "scan" depth + segmentation only (rgb=False), and "unrolled" (the whole-image caster with the geom loop unrolled). Reference in the same run:
+Variants side by side (same worlds, same run): method "mjx" (one `mjx.ray` per pixel: the caster for meshes),
+"scan" (the default whole-image caster) and "scan" depth + segmentation only (rgb=False). Reference in the same run:
 `mujoco.Renderer` (OpenGL via MUJOCO_GL=egl) rendering the same worlds one after another, RGB + depth (two passes,
 as a user needs both). Rows give frames/s = worlds / time. `--quick`: 4 worlds (CPU). Full: 125 worlds.
 """
@@ -59,10 +59,7 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
         print(f"[render] mujoco.Renderer unavailable: {err}")
     # (label, method, geoms, rgb, pixels_per_chunk); the first is the previous default
     variants = [("mjx", "mjx", None, True, 8192 if quick else None), ("scan", "scan", None, True, None),
-                ("scan depth+seg only", "scan", None, False, None),
-                ("unrolled", "unrolled", None, True, None)]
-    if quick:  # the unrolled program takes minutes to compile on a loaded CPU
-        variants = variants[:-1]
+                ("scan depth+seg only", "scan", None, False, None)]
     rows = []
     for label, method, geoms, rgb, chunk in variants:
         def ours(method=method, geoms=geoms, rgb=rgb, chunk=chunk):
@@ -75,7 +72,7 @@ def main(quick: bool = False, json_out: str | None = None) -> dict:
                          ref, variant=label, method=method, n_geoms_tested=len(geoms) if geoms else n_all,
                          frames_per_s=n_worlds / t["median_s"],
                          ref_frames_per_s=None if ref is None else n_worlds / ref["median_s"]))
-        if json_out:  # keep what is measured so far if a later variant (e.g. the unrolled compile) runs out of time
+        if json_out:  # keep what is measured so far if a later variant runs out of time
             atomic_write_json(json_out, {"name": "render", "partial": True, "cases": rows})
     best = min(rows, key=lambda r: r["ours_s"])
     return report("render", rows, json_out, ngeom=int(model.ngeom), n_renderable_geoms=n_all,

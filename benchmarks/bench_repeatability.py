@@ -196,14 +196,19 @@ def _scenes(names, quick: bool, socket_sizes, n_seeds: int) -> list[dict]:
 
 @functools.lru_cache(maxsize=None)
 def _feature_fn(n_per_layer: tuple[int, int, int], localize: str):
-    """jit(hierarchical_features) for one view; the camera is an argument (one compile per image size)."""
+    """jit(hierarchical_features) for one view ("guided": production; "peak" / "cell": the reference forms of
+    `atgjax._reference.localisation`); the camera is an argument (one compile per image size)."""
     import jax
 
+    from atgjax._reference.localisation import hierarchical_features_variant
     from atgjax.vision.hierarchical import hierarchical_features
 
     def fn(params, rgb, depth, mask, point_mask, camera):
-        return hierarchical_features(params, rgb, depth, mask, camera, n_per_layer, "caffenet", point_mask=point_mask,
-                                     localize=localize)
+        if localize == "guided":
+            return hierarchical_features(params, rgb, depth, mask, camera, n_per_layer, "caffenet",
+                                         point_mask=point_mask)
+        return hierarchical_features_variant(params, rgb, depth, mask, camera, n_per_layer, "caffenet",
+                                             point_mask=point_mask, localize=localize)
 
     return jax.jit(fn)
 

@@ -1,5 +1,6 @@
 """Fused planner (per-node plan tables + a static provable sweep bound) vs networkx, vs the scatter planner,
-the hand-worked Bayes filter, the bound's sufficiency under a_VV masks, convergence flag, no recompiles."""
+the hand-worked Bayes filter, the bound's sufficiency under a_VV masks, convergence flag, no recompiles; the
+reference sweep forms (`atgjax._reference.planner_variants`) bit-identical to production."""
 
 import math
 
@@ -10,10 +11,11 @@ import numpy as np
 import pytest
 
 from atgjax import graph as G
+from atgjax._reference.planner_variants import distances_to_goal_tables_variant, plan_step_variant
 from atgjax.actions import KIND_VV, RobotProprio, VisualVisual, as_arrays
 from atgjax.graph.device import with_plan_tables
 from atgjax.graph.filter import predict_tables
-from atgjax.graph.planner import _plan_step, _plan_step_jit, distances_to_goal_tables, next_edge_tables
+from atgjax.graph.planner import _plan_step_jit, distances_to_goal_tables, next_edge_tables
 
 EQ = 1e-3
 
@@ -90,7 +92,7 @@ def test_fused_distances_match_networkx_and_scatter_under_vv_masks(seed):
     base = g.freeze(32, 96, equiv_capacity=6)  # padded beyond the graph: padding must not matter
     datg = with_plan_tables(base, equiv_cost=EQ)
     dist_fused = jax.jit(distances_to_goal_tables)
-    dist_hops = jax.jit(distances_to_goal_tables, static_argnums=(4, 5, 6))
+    dist_hops = jax.jit(distances_to_goal_tables_variant, static_argnames=("hops",))
     dist_old = jax.jit(G.distances_to_goal)
     next_fused, next_old = jax.jit(next_edge_tables), jax.jit(G.next_edge)
     rng = np.random.default_rng(100 + seed)
@@ -119,7 +121,7 @@ def test_fused_distances_match_networkx_and_scatter_under_vv_masks(seed):
             old = np.asarray(dist_old(base, goal, usable_dev, EQ))
             np.testing.assert_array_equal(dist, old)
             for hops in (2, 3):  # k-link fused relaxations: bit-identical to k sweeps
-                d_k, conv_k = dist_hops(datg, goal, usable_dev, EQ, None, 1, hops)
+                d_k, conv_k = dist_hops(datg, goal, usable_dev, EQ, hops=hops)
                 assert bool(conv_k)
                 np.testing.assert_array_equal(np.asarray(d_k), old)
             # The static bound covers this goal and mask (plain float32 Bellman-Ford count).
@@ -157,18 +159,16 @@ def test_sweep_bound_formula_on_a_chain_with_vv():
     dist, conv = distances_to_goal_tables(d2, 8)
     assert bool(conv) and float(dist[0]) == pytest.approx(8.0)
     # ceil(3 / 2) = 2 relaxations of <= 2 links, then the 1-link check sweep: 5 hops reached.
-    dist, conv = distances_to_goal_tables(short, 8, hops=2)
+    dist, conv = distances_to_goal_tables_variant(short, 8, hops=2)
     assert not bool(conv) and float(dist[3]) == pytest.approx(5.0) and np.isinf(float(dist[2]))
-    dist, conv = distances_to_goal_tables(d2, 8, hops=3)
+    dist, conv = distances_to_goal_tables_variant(d2, 8, hops=3)
     assert bool(conv) and float(dist[0]) == pytest.approx(8.0)
     with pytest.raises(ValueError, match="degree_capacity"):
         with_plan_tables(g.freeze(), degree_capacity=1)
     with pytest.raises(ValueError, match="sweeps"):
         with_plan_tables(g.freeze(), sweeps=0)
-    with pytest.raises(ValueError, match="hops"):
-        with_plan_tables(g.freeze(), hops=4)
-    with pytest.raises(ValueError, match="sweep_mode"):
-        with_plan_tables(g.freeze(), sweep_mode="dense")
+    with pytest.raises(ValueError, match="mode"):
+        distances_to_goal_tables_variant(d2, 8, mode="dense")
 
 
 def test_predict_tables_three_nodes_by_hand():
@@ -208,10 +208,9 @@ def test_fused_plan_step_equals_scatter_planner_and_does_not_recompile():
     datg = with_plan_tables(base, degree_capacity=12, in_degree_capacity=12, sweeps=19)
     rng = np.random.default_rng(7)
     belief = G.uniform_belief(base, 2)
-    scatter_sweeps = jax.jit(lambda *a: _plan_step(*a, sweep_unroll=4, sweep_mode="scatter"))
-    two_hop = jax.jit(lambda *a: _plan_step(*a, sweep_hops=2))
-    datg_sc = with_plan_tables(base, degree_capacity=12, in_degree_capacity=12, sweeps=19, hops=2, sweep_mode="scatter")
-    datg_h3 = with_plan_tables(base, degree_capacity=12, in_degree_capacity=12, sweeps=19, hops=3)
+    # the reference sweep forms: scatter-min sweeps (unrolled 4 at a time), 2- and 3-link relaxations
+    forms = [jax.jit(lambda *a, kw=kw: plan_step_variant(*a, **kw))
+             for kw in (dict(unroll=4, mode="scatter"), dict(hops=2), dict(hops=3))]
     for i in range(6):
         ll = jnp.asarray(rng.normal(size=(2, 24)).astype(np.float32) * 3)
         act = as_arrays(rp(float(rng.uniform(0, 0.1))))
@@ -225,8 +224,7 @@ def test_fused_plan_step_equals_scatter_planner_and_does_not_recompile():
         for a, b in zip(jax.tree.leaves(r_new.goals), jax.tree.leaves(r_old.goals)):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), atol=1e-6)
         runs = [fn(datg, belief, _obs(ll), act, jnp.asarray(i > 0), jnp.asarray(goal), G.PlannerParams.default())
-                for fn in (scatter_sweeps, two_hop)]
-        runs += [G.plan_step(d, belief, _obs(ll), act, i > 0, goal) for d in (datg_sc, datg_h3)]
+                for fn in forms]
         for r_sc in runs:
             assert bool(r_sc.converged)
             for name in ("edge_id", "dist", "cost"):

@@ -1,4 +1,4 @@
-"""The whole-image casters (render method "scan" / "unrolled", atgjax.sim.raycast) against the mjx.ray path."""
+"""The whole-image caster (render method "scan", atgjax.sim.raycast) against the mjx.ray path."""
 
 import jax
 import mujoco
@@ -50,8 +50,8 @@ def _compare(ref, got):
     assert off.mean() <= MAX_CHECKER_FLIPS
 
 
-@pytest.mark.parametrize("method", ["scan", "unrolled"])
-def test_every_primitive_matches_mjx_ray(method):
+def test_every_primitive_matches_mjx_ray():
+    method = "scan"
     model = mujoco.MjModel.from_xml_string(SHAPES_XML)
     mjx_model = mjx.put_model(model)
     data = forward_cameras(mjx_model, mjx.make_data(model))
@@ -94,6 +94,8 @@ def test_method_and_geoms_are_checked():
     data = mjx.make_data(model)
     with pytest.raises(ValueError, match="method"):
         sim.render(mjx_model, data, sim.HEAD_CAMERA, 8, 8, method="raster")
+    with pytest.raises(ValueError, match="method"):
+        sim.render(mjx_model, data, sim.HEAD_CAMERA, 8, 8, method="unrolled")  # removed: never the fastest
     with pytest.raises(ValueError, match="geoms"):
         sim.render(mjx_model, data, sim.HEAD_CAMERA, 8, 8, method="mjx", geoms=(0,))
     with pytest.raises(ValueError, match="geoms"):

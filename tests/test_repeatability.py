@@ -1,5 +1,6 @@
 """The feature-repeatability metric (`atgjax.vision.repeatability`, issue 14) on hand-built feature sets, and the
-alternative localisations of `hierarchical_features(localize="cell" | "peak")` it is used to compare."""
+alternative localisations it is used to compare (`atgjax._reference.localisation.hierarchical_features_variant(
+localize="cell" | "peak")`)."""
 
 import jax
 import jax.numpy as jnp
@@ -179,7 +180,7 @@ def test_pairs_pool_and_jit_equals_eager():
     assert np.isfinite(np.asarray(none.median_error_m)).all()
 
 
-# ------------------------------------------------------------------ localize="cell" in hierarchical_features
+# ------------------------------------------- localize="cell" / "peak" (atgjax._reference.localisation)
 
 @pytest.mark.slow
 def test_cell_and_peak_localisation():
@@ -189,7 +190,8 @@ def test_cell_and_peak_localisation():
     from atgjax.geometry import Camera, se3
     from atgjax.geometry.masks import dilate
     from atgjax.vision import init_params, preprocess, receptive_field_grid
-    from atgjax.vision.hierarchical import guided_map, hierarchical_features, masked_activations
+    from atgjax._reference.localisation import hierarchical_features_variant
+    from atgjax.vision.hierarchical import guided_map, masked_activations
 
     size, n = 67, (2, 2, 2)
     rgb, depth, seg, model = render_boxes(size)
@@ -197,8 +199,8 @@ def test_cell_and_peak_localisation():
     seg_boxes = np.asarray(seg) >= 1  # the three boxes (geom 0 is the table)
     mask = np.asarray(dilate(jnp.asarray(seg_boxes, jnp.float32), 2))
     params = init_params(jax.random.key(0), "caffenet", include_fc=False)
-    trace = jax.jit(lambda p, r, d, m, pm, loc: hierarchical_features(p, r, d, m, camera, n, point_mask=pm,
-                                                                      localize=loc), static_argnames="loc")
+    trace = jax.jit(lambda p, r, d, m, pm, loc: hierarchical_features_variant(p, r, d, m, camera, n, point_mask=pm,
+                                                                              localize=loc), static_argnames="loc")
     cell = trace(params, rgb, depth, mask, seg_boxes, loc="cell")
     guided = trace(params, rgb, depth, mask, seg_boxes, loc="guided")
     peak = trace(params, rgb, depth, mask, seg_boxes, loc="peak")
@@ -241,6 +243,6 @@ def test_cell_and_peak_localisation():
         rep = rp.repeatability(hf, xyz, hf, xyz, IDENTITY)
         assert float(rep.refound_fraction[0, 3]) == 1.0 and int(rep.n_valid[3]) == int(np.asarray(hf.valid).sum())
     with pytest.raises(ValueError, match="localize"):
-        hierarchical_features(params, rgb, depth, mask, camera, n, localize="argmax")
+        hierarchical_features_variant(params, rgb, depth, mask, camera, n, localize="argmax")
     with pytest.raises(ValueError, match="localize"):
-        hierarchical_features(params, rgb, depth, mask, camera, n, localize="peak", backprop="crops")
+        hierarchical_features_variant(params, rgb, depth, mask, camera, n, localize="peak", backprop="crops")

@@ -34,14 +34,12 @@ class DeviceATG:
       equiv_a, equiv_b: (Q,) int32 equivalent node pairs (undirected); equiv_valid: (Q,) bool.
 
     Optional planning tables (`with_plan_tables`; None otherwise). When present, `plan_step` uses the fused
-    planner (dense per-node relaxation, `plan_sweeps` static sweeps, no host round trips):
+    planner (dense per-node relaxation, `plan_sweeps` static sweeps unrolled, no host round trips):
       out_links: (N, D) int32 link ids leaving each node (see `atgjax.graph.tables`), sentinel E + 2Q.
       out_dst: (N, D) int32 their destination nodes (0 for the sentinel).
       in_edges: (N, Din) int32 action edges entering each node, sentinel E.
       plan_sweeps: static int Bellman-Ford sweeps (`atgjax.graph.tables.sweep_bound`); part of the
         compiled program's key like the capacities (D and Din are capacities too).
-      plan_hops: static int links per fused relaxation (ceil(plan_sweeps / plan_hops) relaxations; same
-        results); plan_sweep_mode: static "table" (dense row-min sweeps) or "scatter" (scatter-min sweeps).
     """
 
     node_slot: jnp.ndarray
@@ -65,8 +63,6 @@ class DeviceATG:
     out_dst: jnp.ndarray | None = None
     in_edges: jnp.ndarray | None = None
     plan_sweeps: int = struct.field(pytree_node=False, default=0)
-    plan_hops: int = struct.field(pytree_node=False, default=1)
-    plan_sweep_mode: str = struct.field(pytree_node=False, default="table")
 
     @property
     def has_plan_tables(self) -> bool:
@@ -105,8 +101,7 @@ def _action_capacity(atg) -> tuple[int, int]:
 
 
 def with_plan_tables(datg: DeviceATG, sweeps: int | None = None, degree_capacity: int | None = None,
-                     in_degree_capacity: int | None = None, equiv_cost: float = 1e-3, *, hops: int = 1,
-                     sweep_mode: str = "table") -> DeviceATG:
+                     in_degree_capacity: int | None = None, equiv_cost: float = 1e-3) -> DeviceATG:
     """`datg` plus the fused planner's tables (host-side, explicit; see `atgjax.graph.tables`).
 
     Args:
@@ -115,16 +110,10 @@ def with_plan_tables(datg: DeviceATG, sweeps: int | None = None, degree_capacity
       degree_capacity, in_degree_capacity: table widths D, Din (default: the largest out-link / in-edge
         count). Graphs frozen with the same capacities, D, Din and sweeps share one compiled planner.
       equiv_cost: the equivalence-link cost the bound is computed for (`PlannerParams.equiv_cost`).
-      hops, sweep_mode: how `plan_step` runs the sweeps (see `DeviceATG`); results are the same.
 
     Raises:
-      ValueError: a node has more links than a table capacity, sweeps < 1, hops not in 1..3, or an
-        unknown sweep_mode.
+      ValueError: a node has more links than a table capacity, or sweeps < 1.
     """
-    if int(hops) not in (1, 2, 3):
-        raise ValueError(f"hops: expected 1, 2 or 3, got {hops}")
-    if sweep_mode not in ("table", "scatter"):
-        raise ValueError(f"sweep_mode: expected 'table' or 'scatter', got {sweep_mode!r}")
     from atgjax.graph.tables import build_tables, sweep_bound
 
     out_links, out_dst, in_edges = build_tables(datg, degree_capacity, in_degree_capacity)
@@ -132,8 +121,7 @@ def with_plan_tables(datg: DeviceATG, sweeps: int | None = None, degree_capacity
     if h < 1:
         raise ValueError(f"sweeps: expected >= 1, got {sweeps}")
     return datg.replace(out_links=jnp.asarray(out_links), out_dst=jnp.asarray(out_dst),
-                        in_edges=jnp.asarray(in_edges), plan_sweeps=h, plan_hops=int(hops),
-                        plan_sweep_mode=sweep_mode)
+                        in_edges=jnp.asarray(in_edges), plan_sweeps=h)
 
 
 def freeze(atg, node_capacity: int | None = None, edge_capacity: int | None = None, *, n_slots: int | None = None,

@@ -1,9 +1,12 @@
 """Fused planner kernels over the per-node plan tables of `with_plan_tables` (see `atgjax.graph.tables`).
 
-Each Bellman-Ford sweep toward the goal is one dense gather + row-min over the (N, D) out-link table
-(optionally k links at once: a fused reduction over all walks of <= k links, bit-identical to k sweeps), run a
-static number of times (`DeviceATG.plan_sweeps`) in a `fori_loop`, plus one check sweep whose "nothing
+Each Bellman-Ford sweep toward the goal is one dense gather + row-min over the (N, D) out-link table, run a
+static number of times (`DeviceATG.plan_sweeps`), every sweep unrolled, plus one check sweep whose "nothing
 changed" is returned instead of being tested on the host. The next action is a row argmin over the same table.
+Unrolled dense sweeps were the fastest measured form on an H100 (2026-12-13, `atgjax bench plan`: 0.30 / 0.37 /
+0.37 ms per call and 0.047 / 0.063 / 0.087 ms per step inside a jitted loop at 31 / 10^3 / 10^4 nodes); the
+other sweep forms bench_plan times (a rolled loop, scatter-min sweeps, fused 2- / 3-link relaxations) are
+reference forms in `atgjax._reference.planner_variants`.
 """
 
 from __future__ import annotations
@@ -38,68 +41,32 @@ def _table_costs(datg: DeviceATG, edge_usable, equiv_cost):
     return jnp.concatenate([act, eq, eq, jnp.full((1,), jnp.inf, jnp.float32)])[datg.out_links]
 
 
-def _multi_hop(datg: DeviceATG, ctab, hops: int):
-    """Cost / destination tensors of all walks of 1..hops links from each node, (N, D, D+1, ..., D+1): level
-    i > 1 has a "stay" slot 0 (cost 0, same node) so shorter walks are included."""
-    n = datg.node_capacity
-    c_ext = jnp.concatenate([jnp.zeros((n, 1), jnp.float32), ctab], axis=1)  # (N, D + 1)
-    v_ext = jnp.concatenate([jnp.arange(n, dtype=jnp.int32)[:, None], datg.out_dst], axis=1)
-    costs, dsts = [ctab], datg.out_dst
-    for _ in range(hops - 1):
-        costs.append(c_ext[dsts])  # (N, D, D+1, ...)
-        dsts = v_ext[dsts]
-    return costs, dsts
-
-
-def _table_distances(datg: DeviceATG, goal, ctab, sweeps: int, unroll: int = 1, mode: str = "table", links=None,
-                     hops: int = 1):
-    """`sweeps` dense sweeps d(u) <- min(d(u), min_j ctab(u, j) + d(out_dst(u, j))) from the goal, then one
-    more; returns (dist (N,), converged ()) where converged = the last sweep changed nothing.
-
-    mode "scatter": the same static sweeps as scatter-mins over `links` = (src, dst, cost) (fewer operations
-    than the padded table where degrees are uneven, e.g. on a CPU; more kernels on a GPU).
-    hops k > 1 (table mode): ceil(sweeps / k) relaxations over all walks of <= k links, each summed as
-    c1 + (c2 + (... + d)) -- bit-identical to k Jacobi sweeps (float + is monotone, so it commutes with min)
-    in one fused reduction instead of k kernels; the final check is a 1-link sweep.
-    """
+def _table_distances(datg: DeviceATG, goal, ctab, sweeps: int):
+    """`sweeps` dense sweeps d(u) <- min(d(u), min_j ctab(u, j) + d(out_dst(u, j))) from the goal, every one
+    unrolled (one straight-line program), then one more; returns (dist (N,), converged ()) where converged = the
+    last sweep changed nothing."""
     n = datg.node_capacity
     goal = jnp.asarray(goal, jnp.int32)
     dist0 = jnp.where((jnp.arange(n) == goal) & datg.node_valid, 0.0, jnp.inf).astype(jnp.float32)
 
     def sweep(d):
-        if mode == "scatter":
-            src, dst, cost = links
-            return d.at[src].min(cost + d[dst], mode="drop")
         return jnp.minimum(d, jnp.min(ctab + d[datg.out_dst], axis=-1))
 
-    body, count = sweep, sweeps
-    if mode != "scatter" and hops > 1:
-        costs, dsts = _multi_hop(datg, ctab, hops)
-        count = -(-sweeps // hops)
-
-        def body(d):
-            acc = d[dsts]
-            for c in reversed(costs):  # c_k + d first, then c_{k-1} + (...), ..., c_1 + (...)
-                acc = c.reshape(c.shape + (1,) * (acc.ndim - c.ndim)) + acc
-            return jnp.minimum(d, jnp.min(acc, axis=tuple(range(1, acc.ndim))))
-
-    dist = jax.lax.fori_loop(0, count, lambda i, d: body(d), dist0, unroll=max(1, min(int(unroll), count)))
+    sweeps = int(sweeps)
+    dist = jax.lax.fori_loop(0, sweeps, lambda i, d: sweep(d), dist0, unroll=max(1, sweeps))
     nxt = sweep(dist)
     return nxt, jnp.all(nxt == dist)
 
 
-def distances_to_goal_tables(datg: DeviceATG, goal, edge_usable=None, equiv_cost=1e-3, sweeps: int | None = None,
-                             unroll: int = 1, hops: int = 1):
+def distances_to_goal_tables(datg: DeviceATG, goal, edge_usable=None, equiv_cost=1e-3, sweeps: int | None = None):
     """Fused `distances_to_goal` for a `DeviceATG` with planning tables.
 
-    Args: as `distances_to_goal`; sweeps: static sweep count (default `datg.plan_sweeps`); unroll: static
-      `fori_loop` unroll factor; hops: links per fused relaxation (see `_table_distances`).
+    Args: as `distances_to_goal`; sweeps: static sweep count (default `datg.plan_sweeps`).
     Returns: (dist (N,) float32, converged () bool).
     """
     usable = datg.edge_valid if edge_usable is None else edge_usable
     ctab = _table_costs(datg, usable, equiv_cost)
-    return _table_distances(datg, goal, ctab, datg.plan_sweeps if sweeps is None else int(sweeps), unroll,
-                            hops=int(hops))
+    return _table_distances(datg, goal, ctab, datg.plan_sweeps if sweeps is None else int(sweeps))
 
 
 def _table_next_edge(datg: DeviceATG, dist, start, ctab):

@@ -11,14 +11,17 @@ A visual-visual edge is usable only while both its tool and target aspects are M
 
 Fused planner (`atgjax.graph.fused`): when the `DeviceATG` carries planning tables (`with_plan_tables`), the
 same plan runs as a few dense fused ops: the filter's segment sums become row sums over per-node tables, the
-distances are exactly `datg.plan_sweeps` dense min-plus sweeps (a static `fori_loop`, a provable bound
-computed when the tables are built: `atgjax.graph.tables.sweep_bound`) and one more sweep whose "nothing
-changed" is returned as `PlanResult.converged` instead of being tested on the host (no device -> host round
-trip). Same results as the scatter planner whenever `converged` (always, for the frozen costs and the
-equivalence cost of the bound). Static knobs (defaults from `with_plan_tables(..., hops=, sweep_mode=)`,
-overridable in `_plan_step` for benchmarks / custom jits): sweep_unroll (fori_loop unroll; default all sweeps), sweep_mode
-"table" | "scatter" (static sweeps as scatter-mins), sweep_hops k (fused relaxations over walks of <= k
-links, ceil(sweeps / k) of them; bit-identical results).
+distances are exactly `datg.plan_sweeps` dense min-plus sweeps, all unrolled (a provable bound computed when
+the tables are built: `atgjax.graph.tables.sweep_bound`) and one more sweep whose "nothing changed" is returned
+as `PlanResult.converged` instead of being tested on the host (no device -> host round trip). Same results as
+the scatter planner whenever `converged` (always, for the frozen costs and the equivalence cost of the bound).
+
+One production path per backend (`atgjax bench plan`, docs/benchmarks.md, 2026-12-13): on the CPU the scatter
+planner (plain `freeze`; in-jit 0.010 / 0.21 / 4.75 ms per step at 31 / 10^3 / 10^4 nodes vs 0.097 / 0.89 /
+29.7 ms for the unrolled table sweeps), on a GPU the fused planner (`with_plan_tables`; H100 in-jit 0.047 /
+0.063 / 0.087 ms vs 0.085 / 0.137 / 0.187 ms for the scatter planner). Which one runs follows from the
+`DeviceATG` the caller builds. The other sweep forms bench_plan times are `atgjax._reference.planner_variants`,
+which run through `plan_from_maps(..., distances=)`.
 
 `plan_step` is jitted once per set of capacities: goal, belief, observations, bank contents, graph contents
 and parameters are all array arguments, so changing them does not recompile.
@@ -128,15 +131,12 @@ def _links(datg: DeviceATG, edge_usable, equiv_cost):
 # ATGs (about 20 at 10^3 nodes, 27 at 10^4 for the benchmark graphs) in one go.
 FIRST_SWEEPS = 16
 SWEEPS_PER_CHECK = 8
-SWEEP_MODE = "scatter"  # "scatter": dist.at[src].min(...) (one kernel a sweep); "segment": segment_min, minimum
 
 
-def _sweep(dist, src, dst, cost, n):
-    """One Jacobi Bellman-Ford sweep toward the goal: d(u) <- min(d(u), min_{links u->v} cost + d(v))."""
-    if SWEEP_MODE == "scatter":
-        return dist.at[src].min(cost + dist[dst], mode="drop")
-    best = jax.ops.segment_min(cost + dist[dst], src, num_segments=n)
-    return jnp.minimum(dist, best)
+def _sweep(dist, src, dst, cost):
+    """One Jacobi Bellman-Ford sweep toward the goal: d(u) <- min(d(u), min_{links u->v} cost + d(v)), as one
+    scatter-min over the links."""
+    return dist.at[src].min(cost + dist[dst], mode="drop")
 
 
 def distances_to_goal(datg: DeviceATG, goal, edge_usable=None, equiv_cost=1e-3, unroll: int | None = None,
@@ -164,7 +164,7 @@ def distances_to_goal(datg: DeviceATG, goal, edge_usable=None, equiv_cost=1e-3, 
         """k sweeps; also returns whether the last one changed anything."""
         prev = dist
         for _ in range(k):
-            prev, dist = dist, _sweep(dist, src, dst, cost, n)
+            prev, dist = dist, _sweep(dist, src, dst, cost)
         return dist, jnp.any(dist < prev)
 
     dist, changed = sweeps(dist0, first)
@@ -212,8 +212,15 @@ def next_edge(datg: DeviceATG, dist, start, edge_usable, equiv_cost):
     return _walk(start, n, n_edges, best_link, dst[best_link], best_score, dist)
 
 
-def plan_from_maps(datg: DeviceATG, maps, goal, equiv_cost, fallback=None, sweep_unroll: int | None = None,
-                   sweep_mode: str | None = None, sweep_hops: int | None = None):
+def _distances(datg: DeviceATG, goal, usable, equiv_cost, ctab):
+    """The production distances to `goal` under the usable-edge mask: (dist (N,), converged ()). With plan tables
+    the fused unrolled table sweeps (`ctab` (N, D) their link costs), else the scatter planner."""
+    if datg.has_plan_tables:
+        return _table_distances(datg, goal, ctab, datg.plan_sweeps)
+    return distances_to_goal(datg, goal, usable, equiv_cost), jnp.asarray(True)
+
+
+def plan_from_maps(datg: DeviceATG, maps, goal, equiv_cost, fallback=None, *, distances=None):
     """The planner's decision for given MAP nodes: the first action edge of the shortest path to `goal`.
 
     An a_VV edge is usable only while both its tool and target aspects are MAP nodes (`usable_edges`). The
@@ -224,6 +231,9 @@ def plan_from_maps(datg: DeviceATG, maps, goal, equiv_cost, fallback=None, sweep
     Args:
       datg: the graph; maps: (C,) int32 MAP node per cluster (-1: cluster not observed); goal: () int32;
       equiv_cost: () cost of an equivalence link; fallback: (N,) int32 or None (-1: no fallback).
+      distances: None (production: `_distances`) or a function (datg, goal, usable (E,), equiv_cost, ctab) ->
+        (dist (N,), converged ()), ctab the (N, D) table link costs or None without tables: another sweep form
+        (`atgjax._reference.planner_variants`, for tests and benchmarks). Static.
 
     Returns:
       dict: edge () int32 (-1: at the goal or no path), cluster () int32 (-1: none reaches the goal), start
@@ -234,19 +244,8 @@ def plan_from_maps(datg: DeviceATG, maps, goal, equiv_cost, fallback=None, sweep
     n = datg.node_capacity
     observed = jnp.any(jnp.arange(n, dtype=jnp.int32)[None, :] == maps[:, None], axis=0)  # maps = -1: none
     usable = usable_edges(datg, observed)
-    ctab = None
-    if datg.has_plan_tables:
-        sweep_mode = datg.plan_sweep_mode if sweep_mode is None else sweep_mode
-        sweep_hops = datg.plan_hops if sweep_hops is None else sweep_hops
-        ctab = _table_costs(datg, usable, equiv_cost)
-        links = _links(datg, usable, equiv_cost) if sweep_mode == "scatter" else None
-        # Default: every static sweep unrolled (H100, 2026-12-13: the fastest variant at 31 / 10^3 / 10^4 nodes,
-        # 0.30 / 0.37 / 0.37 ms per call and 0.047 / 0.063 / 0.087 ms per step inside a jitted loop).
-        unroll = datg.plan_sweeps if sweep_unroll is None else sweep_unroll
-        dist, converged = _table_distances(datg, goal, ctab, datg.plan_sweeps, unroll, sweep_mode, links,
-                                           sweep_hops)
-    else:
-        dist, converged = distances_to_goal(datg, goal, usable, equiv_cost), jnp.asarray(True)
+    ctab = _table_costs(datg, usable, equiv_cost) if datg.has_plan_tables else None
+    dist, converged = (_distances if distances is None else distances)(datg, goal, usable, equiv_cost, ctab)
 
     def nearest(nodes):
         d = jnp.where(nodes >= 0, dist[jnp.clip(nodes, 0, n - 1)], jnp.inf)
@@ -268,17 +267,17 @@ def plan_from_maps(datg: DeviceATG, maps, goal, equiv_cost, fallback=None, sweep
     # The merge: each MAP node stands for its fallback node (which then counts as observed, so an a_VV between
     # merged nodes is usable); taken only when no MAP node reaches the goal itself.
     alt = jnp.where(maps >= 0, fallback[jnp.clip(maps, 0, n - 1)], -1).astype(jnp.int32)
-    alt_out = plan_from_maps(datg, alt, goal, equiv_cost, None, sweep_unroll, sweep_mode, sweep_hops)
+    alt_out = plan_from_maps(datg, alt, goal, equiv_cost, None, distances=distances)
     merged = ~reachable & jnp.isfinite(alt_out["cost"])
     out = jax.tree_util.tree_map(lambda a, b: jnp.where(merged, a, b), alt_out, out)
     return {**out, "merged": merged}
 
 
 def _plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArrays, has_action, goal,
-               params: PlannerParams, sweep_unroll: int | None = None, sweep_mode: str | None = None,
-               sweep_hops: int | None = None) -> PlanResult:
+               params: PlannerParams, distances=None) -> PlanResult:
+    """`plan_step`'s body (unjitted; `distances` as in `plan_from_maps`)."""
     belief, maps = filter_step(belief, datg, obs.loglik, obs.cluster_valid, last_action, has_action, params.filter)
-    p = plan_from_maps(datg, maps, goal, params.equiv_cost, None, sweep_unroll, sweep_mode, sweep_hops)
+    p = plan_from_maps(datg, maps, goal, params.equiv_cost, None, distances=distances)
     edge = p["edge"]
     act = jax.tree.map(lambda x: x[jnp.maximum(edge, 0)], datg.edge_action)
     goals = action_goals(act, obs.feature_ids, obs.feature_xyz, obs.feature_valid, obs.frame_pos, obs.frame_quat)

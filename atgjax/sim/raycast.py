@@ -1,11 +1,11 @@
-"""Whole-image ray caster for `atgjax.sim.render(method="scan" | "unrolled")`: the same rays, hits and shading
+"""Whole-image ray caster for `atgjax.sim.render(method="scan")`: the same rays, hits and shading
 as the `mjx.ray` path, without per-pixel (ngeom, ...) intermediates.
 
 Per world, each geom g of a static list gets its camera-to-geom transform once: origin o_g = R_gᵀ (c − x_g) and
 direction map M_g = R_gᵀ R_cam (R_g, x_g its world rotation / position, c, R_cam the camera's). A pixel's camera
 ray is d = ((u + ½ − cx)/fx, −(v + ½ − cy)/fy, −1) (`Camera.pixel_rays`), so in geom g's frame the ray is
 p(t) = o_g + t M_g d and t is directly the depth along the optical axis (d_z = −1). The geoms are tested one after
-another (a `lax.scan` per geom type, or unrolled in Python) keeping only the running nearest hit (t, slot): each
+another (a `lax.scan` per geom type) keeping only the running nearest hit (t, slot): each
 test is one fused elementwise pass over (H, W); the winner's local hit point and ray are recomputed afterwards.
 Intersections follow `mjx.ray` per primitive (plane, sphere, capsule, ellipsoid, box; same order: by type, then
 geom id; the first minimum wins); the winner is coloured by `atgjax.sim.shading.shade` with every vector in the
@@ -90,10 +90,9 @@ _HIT = {PLANE: _hit_plane, SPHERE: _hit_sphere, CAPSULE: _hit_capsule, ELLIPSOID
 
 
 def cast(mjx_model, data, cam_id: int, fx, fy, cx, cy, width: int, height: int, geoms: tuple[int, ...], shading,
-         want_rgb: bool, unroll: bool = True):
-    """Ray-cast one world (unbatched) against the static list `geoms` (ids, in `mjx.ray` order).
-
-    unroll: True = the geom tests unrolled in Python (one fused program); False = a `lax.scan` per geom type.
+         want_rgb: bool):
+    """Ray-cast one world (unbatched) against the static list `geoms` (ids, in `mjx.ray` order): a `lax.scan` per
+    geom type over that type's geoms (one small fused loop body per type).
 
     Returns:
       (rgb (H, W, 3) or None, depth (H, W) metres along the optical axis (0 = no hit), geom_id (H, W) int32 (−1)).
@@ -126,20 +125,16 @@ def cast(mjx_model, data, cam_id: int, fx, fy, cx, cy, width: int, height: int, 
         closer = t < best
         return jnp.where(closer, t, best), jnp.where(closer, k, slot)
 
-    if unroll:
-        for k, gtype in enumerate(gtypes):
-            best, slot = test((best, slot), k, int(gtype), org[k], dmap[k], size[k], alpha_ok[k])
-    else:  # one lax.scan per geom type over that type's geoms (one small fused loop body per type)
-        for gtype in TYPE_ORDER:
-            ks = np.nonzero(gtypes == gtype)[0]
-            if ks.size == 0:
-                continue
-            sel = jnp.asarray(ks, jnp.int32)
+    for gtype in TYPE_ORDER:
+        ks = np.nonzero(gtypes == gtype)[0]
+        if ks.size == 0:
+            continue
+        sel = jnp.asarray(ks, jnp.int32)
 
-            def body(carry, xs, gtype=gtype):
-                return test(carry, *xs[:1], gtype, *xs[1:]), None
+        def body(carry, xs, gtype=gtype):
+            return test(carry, *xs[:1], gtype, *xs[1:]), None
 
-            (best, slot), _ = jax.lax.scan(body, (best, slot), (sel, org[sel], dmap[sel], size[sel], alpha_ok[sel]))
+        (best, slot), _ = jax.lax.scan(body, (best, slot), (sel, org[sel], dmap[sel], size[sel], alpha_ok[sel]))
     hit = jnp.isfinite(best)
     depth = jnp.where(hit, best, 0.0)
     s = jnp.maximum(slot, 0)
@@ -180,6 +175,6 @@ def renderable_geoms(mjx_model, groups) -> tuple[int, ...]:
     mask = np.asarray(groups, bool)[np.clip(group, 0, len(groups) - 1)] if len(groups) else np.ones(len(gtype), bool)
     other = mask & ~np.isin(gtype, TYPE_ORDER)
     if np.any(other):
-        raise ValueError(f"method: the scan / unrolled casters support primitives only; geoms {np.nonzero(other)[0].tolist()} "
+        raise ValueError(f"method: the scan caster supports primitives only; geoms {np.nonzero(other)[0].tolist()} "
                          "are meshes / height fields / SDFs (use method='mjx')")
     return tuple(int(g) for t in TYPE_ORDER for g in np.nonzero(mask & (gtype == t))[0])

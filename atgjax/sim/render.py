@@ -1,6 +1,9 @@
-"""Batched RGB-D + segmentation renderer in JAX by ray casting, vmapped over worlds. Casters: "scan" (default) and
-"unrolled" (`atgjax.sim.raycast`: every geom tested in turn on whole images) and "mjx" (one `mjx.ray` per
-pixel, vmapped over pixels); same hits and colours up to float rounding.
+"""Batched RGB-D + segmentation renderer in JAX by ray casting, vmapped over worlds. Casters: "scan" (default, every
+backend: `atgjax.sim.raycast`, every geom tested in turn on whole images; primitives only) and "mjx" (one `mjx.ray`
+per pixel, vmapped over pixels: any geom type, meshes included); same hits and colours up to float rounding.
+Measured (`atgjax bench render`, docs/benchmarks.md, 227², socket scene): "scan" 70.6 ms vs "mjx" 381 ms for 4
+worlds on the 2-core CPU, 2.57 ms vs 6.29 ms for 125 worlds on an H100 (where the geom loop unrolled in Python,
+once a third caster, took 2.66 ms and 3.6x the compile time: removed).
 
 Intrinsics are exactly `atgjax.geometry.Camera.from_mujoco(model, camera, width, height)` (pinhole from the
 camera's fovy, square pixels, pixel centres at +0.5); the camera frame is MuJoCo's (x right, y up, looking
@@ -85,7 +88,7 @@ def _shade_ray(mjx_model, data, shading, types, gid, hit, ray_dir):
                  diffuse, shading.pattern[g], shading.cell[g], shading.rgb1[g], shading.rgb2[g])
 
 
-METHODS = ("scan", "unrolled", "mjx")
+METHODS = ("scan", "mjx")
 
 
 def render(mjx_model, data, camera, width: int, height: int, shading: Shading | None = None,
@@ -101,11 +104,10 @@ def render(mjx_model, data, camera, width: int, height: int, shading: Shading | 
       pixels_per_chunk: method "mjx" only: cast this many rays at a time (lax.map over chunks) to bound memory;
         None = all. (The other casters keep no per-pixel intermediates beyond their outputs.)
       method: "scan" (default): `atgjax.sim.raycast`, the geoms tested one after another on whole images, a
-        `lax.scan` over each geom type's geoms (primitives only; 5x faster than "mjx" on the CPU); "unrolled":
-        the same with the geom loop unrolled (one big fused program, slow to compile); "mjx": one `mjx.ray` per
-        pixel, vmapped (the original path, any geom type). All give the same hits and colours up to float
-        rounding (tests/test_render_fused.py).
-      geoms: methods "scan" / "unrolled" only: the geom ids to test (e.g. `visible_geoms(model, camera, width, height)`, which
+        `lax.scan` over each geom type's geoms (primitives only; 5x faster than "mjx" on the CPU, 2.4x on an
+        H100); "mjx": one `mjx.ray` per pixel, vmapped (the original path, any geom type: the one for meshes).
+        Both give the same hits and colours up to float rounding (tests/test_render_fused.py).
+      geoms: method "scan" only: the geom ids to test (e.g. `visible_geoms(model, camera, width, height)`, which
         drops static geoms outside the view); None = every geom of groups 0-2.
       rgb: False skips shading (RenderOutput.rgb is None): depth + segmentation only.
 
@@ -115,7 +117,7 @@ def render(mjx_model, data, camera, width: int, height: int, shading: Shading | 
     if method not in METHODS:
         raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
     if geoms is not None and method == "mjx":
-        raise ValueError("geoms: method='mjx' takes no geom list (use 'scan' or 'unrolled')")
+        raise ValueError("geoms: method='mjx' takes no geom list (use 'scan')")
     with jax.numpy_rank_promotion("allow"):  # mjx.ray broadcasts implicitly
         return _render(mjx_model, data, camera, width, height, shading, pixels_per_chunk, method, geoms, rgb)
 
@@ -133,7 +135,7 @@ def _render(mjx_model, data, camera, width, height, shading, pixels_per_chunk, m
     if method != "mjx":
         geoms = raycast.renderable_geoms(mjx_model, VISIBLE_GROUPS) if geoms is None else _order(mjx_model, geoms)
         rgb, depth, gid = raycast.cast(mjx_model, data, _cam_id(mjx_model, camera), intr.fx, intr.fy, intr.cx, intr.cy,
-                                       width, height, geoms, shading, want_rgb, unroll=method == "unrolled")
+                                       width, height, geoms, shading, want_rgb)
         body = jnp.where(gid >= 0, body_of[jnp.maximum(gid, 0)], -1)
         return RenderOutput(rgb=None if rgb is None else rgb.astype(jnp.float32), depth=depth.astype(jnp.float32),
                             geom_id=gid, body_id=body.astype(jnp.int32))

@@ -1,4 +1,4 @@
-"""Guided backpropagation on exact receptive-field windows, batched over units: the fast localization path.
+"""Guided backpropagation on exact receptive-field windows, batched over units: the production localization.
 
 The same guided backpropagation as `guided.guided_backprop_window` (paper 000 §III-A2: at every ReLU the
 cotangent is multiplied by the layer mask, clamped at >= 0 and gated by the forward activation being > 0),
@@ -20,7 +20,10 @@ computed for a batch of U units of one layer at once, and with less work:
   the window (the lhs-dilated convolution multiplies the window's zero padding too), and for strided layers
   "s2d" = space-to-depth: a stride-s k × k convolution is a stride-1 ⌈k/s⌉² convolution on s × s pixel
   blocks, so its transpose is a dense stride-1 convolution followed by depth-to-space.
-- `dtype=jnp.bfloat16` runs the transposed convolutions in bfloat16 (float32 accumulation): opt-in.
+- `dtype=jnp.bfloat16` runs the transposed convolutions in bfloat16 (float32 accumulation). Production
+  (`hierarchical.windows_localizer`) runs float32 with `auto_transpose` (which uses all three methods, per layer
+  and backend); another `transpose=` and bfloat16 are levers of the reference forms for tests and benchmarks
+  (`atgjax._reference.localisation`).
 
 Coordinates: every window start is a global (row, col) on its grid (unpadded; may be negative near the border).
 """

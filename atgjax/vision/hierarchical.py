@@ -6,7 +6,8 @@ ICRA'17 (paper 001) §III-A, localized as in ICRA'18 (paper 000) §III-A2. Readi
    (`masked_input`): exactly 0 outside a 0/1 mask, before conv1 (else conv1 units at the mask's edge read
    up to ~8 px of unmasked image), so pixels outside the mask change nothing. `mask` is the dilated cluster
    mask as the caller passes it (`cluster_masks` / `segment_objects` dilate it; nothing is dilated here);
-   every path (windows, crops, whole grids, `guided_map`) runs on this masked input.
+   the features, `guided_map` and the reference localisations (`atgjax._reference.localisation`) all run on
+   this masked input.
 1. Masked forward: each conv layer's post-ReLU response is multiplied by the cluster mask resized to that
    layer's grid (`layer_masks`): a unit's mask value is the mean of the image mask over the stride-sized
    cell centred on the unit's receptive-field centre, so shifting the image by a multiple of a layer's
@@ -27,9 +28,13 @@ ICRA'17 (paper 001) §III-A, localized as in ICRA'18 (paper 000) §III-A2. Readi
 6. Pixel: guided backpropagation of a unit cotangent at the feature's lowest unit (u5, u4 or u3) down to
    the image; uv = the mean pixel centre weighted by w = Σ_colour |∂unit/∂x|, x the masked input of reading
    0 (gates from the masked forward: w does not depend on pixel values outside the mask, though it reaches a
-   few pixels past the mask's edge through conv1's kernels). By default all units of a level go down in one
-   batched chain on exact receptive-field windows (`guided_windows.py`); `backprop="crops"` is the per-unit
-   crop path (`guided.py`). Cost per 227² CaffeNet image, N = (3, 3, 3), in FLOPs (2 × MAC):
+   few pixels past the mask's edge through conv1's kernels). All units of a level go down in one batched
+   chain on exact receptive-field windows (`guided_windows.py`, transposes chosen per backend by
+   `guided_windows.auto_transpose`): the one production path, the fastest measured on the CPU (209 ms vs
+   376 ms for per-unit crops at 227², batch 1, 2026-12-17) and on an H100 at batch 16 / 125 (3.67 / 16.95 ms vs
+   4.32 / 22.64 ms; at batch 1 the crops took 1.64 ms vs 1.77 ms), see docs/benchmarks.md. The per-unit crop path, whole
+   grids, other transposes, a bfloat16 backward and the "cell" / "peak" pixels are reference forms in
+   `atgjax._reference.localisation`. Cost per 227² CaffeNet image, N = (3, 3, 3), in FLOPs (2 × MAC):
    masked forward 1.33 G, trace ≈ 0.1 G, localization 4.19 G of useful multiply-adds on exact windows (conv5
    units 0.90 G, conv4 1.43 G, conv3 1.86 G; conv2's and conv1's transposes dominate); computed as direct
    transposed convolutions that multiply the windows' zero padding too it is 7.87 G ("conv"), as matmul +
@@ -37,10 +42,6 @@ ICRA'17 (paper 001) §III-A, localized as in ICRA'18 (paper 000) §III-A2. Readi
 7. xyz: the camera-frame point of the valid-depth pixel inside `point_mask` nearest to uv.
 8. valid = response > 0, a non-zero guided gradient, and such a depth pixel exists; invalid slots are never
    NaN (uv, xyz = 0).
-9. Alternatives to reading 6, for measuring localisation (the trace and ids are the same):
-   `localize="cell"`: uv = the receptive-field centre of the feature's lowest unit (`receptive_field_grid`), no
-   guided backprop; valid = response > 0 and a depth pixel exists. `localize="peak"` (backprop "windows"): uv =
-   the centre of the pixel where w of reading 6 is largest, instead of w's mean.
 """
 
 from __future__ import annotations
@@ -174,41 +175,6 @@ def _trace_down(params, arch, name, x_prev, out, units_yx, channels, values, mas
     return jax.vmap(one)(units_yx, channels, values)
 
 
-def _localize(params, arch, inputs, outputs, masks, layer, units_yx, channels, crop):
-    """Guided-backprop mean pixel (U, 2) (u, v) and gradient mass (U,) of a batch of units of one layer."""
-
-    def one(yx, ch):
-        start, grad = guided_backprop_window(params, arch, inputs, masks, layer, yx, ch, outputs=outputs, crop=crop)
-        w = jnp.sum(jnp.abs(grad), axis=-1)  # (m_h, m_w)
-        total = jnp.sum(w)
-        rows = start[0] + jnp.arange(w.shape[0], dtype=jnp.float32) + 0.5
-        cols = start[1] + jnp.arange(w.shape[1], dtype=jnp.float32) + 0.5
-        safe = jnp.where(total > 0, total, 1.0)
-        v = jnp.sum(w * rows[:, None]) / safe
-        u = jnp.sum(w * cols[None, :]) / safe
-        return jnp.where(total > 0, jnp.stack([u, v]), 0.0), total
-
-    return jax.vmap(one)(units_yx, channels)
-
-
-def _localize_windows(params, plan, fwd, layer, units_yx, channels, transpose, dtype, peak=False):
-    """`_localize` on exact windows, all U units in one batched backward chain (`guided_windows`); peak=True
-    returns the centre of the window's largest-|gradient| pixel instead of the mean (reading 9)."""
-    start, grad = guided_windows(params, plan, fwd, layer, units_yx, channels, transpose=transpose, dtype=dtype)
-    return _window_peaks(start, grad) if peak else window_centroids(start, grad)
-
-
-def _window_peaks(start, grad):
-    """Pixel centre (U, 2) (u, v) of the maximum of Σ_colour |grad| over each window (first in row-major order on
-    ties), and the window's gradient mass (U,)."""
-    w = jnp.sum(jnp.abs(grad), axis=-1)  # (U, m_h, m_w)
-    flat = jnp.argmax(w.reshape(w.shape[0], -1), axis=1)
-    rows = start[:, 0].astype(jnp.float32) + (flat // w.shape[2]).astype(jnp.float32) + 0.5
-    cols = start[:, 1].astype(jnp.float32) + (flat % w.shape[2]).astype(jnp.float32) + 0.5
-    total = jnp.sum(w, axis=(1, 2))
-    return jnp.where((total > 0)[:, None], jnp.stack([cols, rows], axis=-1), 0.0), total
-
-
 def _nearest_points(uv, points, candidates):
     """Point (K, 3) at the candidate pixel nearest to each uv (K, 2), and whether one exists (K,)."""
     h, w = candidates.shape
@@ -234,7 +200,8 @@ def _check(name, x, **kw):
         raise ValueError(str(err)) from err
 
 
-def _check_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask):
+def check_feature_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask) -> None:
+    """Host-boundary checks of `hierarchical_features`' arguments (ValueError / TypeError naming the argument)."""
     _check("rgb", rgb, ndim=3, dtype_kind="f")
     if rgb.shape[-1] != 3:
         raise ValueError(f"rgb: expected shape (H, W, 3), got {tuple(rgb.shape)}")
@@ -256,52 +223,52 @@ def _check_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask):
         raise ValueError(f"n_per_layer: a conv3 level needs a conv4 level, got {n_per_layer!r}")
 
 
-BACKPROPS = ("windows", "crops")
-LOCALIZE = ("guided", "cell", "peak")
+def windows_localizer(params: Mapping, arch: str, x: jax.Array, inputs: list, outputs: list, masks: list):
+    """The production localization of reading 6 for one image: a function (layer, units_yx (U, 2), channels (U,))
+    -> (uv (U, 2) guided-backprop mean pixel (u, v), mass (U,) Σ w), all U units of the level in one batched
+    guided backward on exact windows (`guided_windows`, per-backend `auto_transpose`, float32).
+
+    Args: x (H, W, 3) the masked network input; inputs / outputs / masks: the masked forward's tensors per conv
+    layer (see `trace_tree`; only outputs and masks are read)."""
+    plan = window_plan(arch, x.shape[:2])
+    fwd = window_inputs(plan, outputs, masks)
+
+    def localize(layer, units_yx, channels):
+        return window_centroids(*guided_windows(params, plan, fwd, layer, units_yx, channels))
+
+    return localize
 
 
-def _cell_centres(units, level, arch):
-    """uv (K, 2) (u right, v down, continuous pixels) of the receptive-field centres of each feature's lowest unit
-    `units` (K, 2) (row, col on its layer's grid), level (K,) 5, 4 or 3 (reading 9)."""
-    grid = receptive_field_grid(arch)
-    stride = jnp.zeros(level.shape, jnp.float32)
-    offset = jnp.zeros(level.shape, jnp.float32)
-    for lv in (5, 4, 3):
-        s, o = grid[f"conv{lv}"]
-        stride = jnp.where(level == lv, jnp.float32(s), stride)
-        offset = jnp.where(level == lv, jnp.float32(o), offset)
-    rc = offset[:, None] + stride[:, None] * units.astype(jnp.float32)  # (K, 2) (row, col)
-    return rc[:, ::-1]
+def _no_localization(params, arch, x, inputs, outputs, masks):
+    def localize(layer, units_yx, channels):
+        return jnp.zeros((units_yx.shape[0], 2), jnp.float32), jnp.zeros((units_yx.shape[0],), jnp.float32)
+
+    return localize
 
 
-def _trace(params, rgb, mask, n_per_layer, arch, crop, backprop="windows", transpose="auto", dtype=None,
-           peak=False):
-    """Masked forward, tree trace and guided-backprop pixels; a dict with ids, level, response, uv, mass,
-    units (K, 2) (each feature's lowest unit on its layer's grid) and the forward tensors.
+def trace_tree(params: Mapping, rgb: jax.Array, mask: jax.Array, n_per_layer, arch: str,
+               localizer=windows_localizer, *, crop: bool = True) -> dict:
+    """Masked forward, tree trace (readings 0-5) and the localization of every feature's lowest unit.
 
-    backprop "windows" localizes with `guided_windows` (`transpose`, `dtype` its knobs), "crops" (or
-    crop=False: whole grids) with the per-unit `guided_backprop_window`; the trace is the same in all."""
-    if backprop not in BACKPROPS + ("none",):  # "none": no localization (uv, mass 0), for stage timings
-        raise ValueError(f"backprop: expected one of {BACKPROPS}, got {backprop!r}")
+    Args:
+      params, rgb (H, W, 3), mask (H, W) float32, n_per_layer, arch: as `hierarchical_features` (unchecked).
+      localizer: `windows_localizer` (production) or None (no localization: uv = 0, mass = 0), or a function
+        of the same signature (the reference forms of `atgjax._reference.localisation`).
+      crop: the trace's one-layer vjps on receptive-field crops (exact); False = whole grids (a reference).
+
+    Returns:
+      dict: ids (K, 3) int32, level (K,) int32, response (K,) float32, uv (K, 2), mass (K,), units (K, 2)
+      int32 (each feature's lowest unit on its layer's grid), and the forward tensors x (H, W, 3) masked
+      network input, inputs [x, a1..a4], outputs [a1..a5], masks [m1..m5].
+    """
     n5, n4, n3 = (int(n) for n in n_per_layer)
     x = preprocess(rgb, arch)[0]
     acts, layer_mask = masked_activations(params, x, mask, arch)
-    x = masked_input(x, mask)  # conv1's input as the masked forward saw it (the crop paths' image)
+    x = masked_input(x, mask)  # conv1's input as the masked forward saw it
     inputs = [x] + [acts[name] for name in CONV_LAYERS[:-1]]
     outputs = [acts[name] for name in CONV_LAYERS]
     masks = [layer_mask[name] for name in CONV_LAYERS]
-    if backprop == "none":
-        def localize(layer, units_yx, channels):
-            return jnp.zeros((units_yx.shape[0], 2), jnp.float32), jnp.zeros((units_yx.shape[0],), jnp.float32)
-    elif backprop == "windows" and crop:
-        plan = window_plan(arch, x.shape[:2])
-        fwd = window_inputs(plan, outputs, masks)
-
-        def localize(layer, units_yx, channels):
-            return _localize_windows(params, plan, fwd, layer, units_yx, channels, transpose, dtype, peak)
-    else:
-        def localize(layer, units_yx, channels):
-            return _localize(params, arch, inputs, outputs, masks, layer, units_yx, channels, crop)
+    localize = (_no_localization if localizer is None else localizer)(params, arch, x, inputs, outputs, masks)
 
     # conv5 level.
     a5 = acts["conv5"]
@@ -339,14 +306,33 @@ def _trace(params, rgb, mask, n_per_layer, arch, crop, backprop="windows", trans
             uv, mass = localize(3, u3f, f3f)
             uvs.append(uv), masses.append(mass)
 
-    ids = jnp.concatenate(ids).astype(jnp.int32)
-    level = jnp.concatenate(levels)
-    response = jnp.concatenate(responses).astype(jnp.float32)
-    uv = jnp.concatenate(uvs).astype(jnp.float32)
-    mass = jnp.concatenate(masses)
+    return dict(ids=jnp.concatenate(ids).astype(jnp.int32), level=jnp.concatenate(levels),
+                response=jnp.concatenate(responses).astype(jnp.float32), uv=jnp.concatenate(uvs).astype(jnp.float32),
+                mass=jnp.concatenate(masses), units=jnp.concatenate(units), x=x, inputs=inputs, outputs=outputs,
+                masks=masks)
 
-    return dict(ids=ids, level=level, response=response, uv=uv, mass=mass, units=jnp.concatenate(units),
-                inputs=inputs, outputs=outputs, masks=masks)
+
+def features_from_trace(tr: dict, depth: jax.Array, mask: jax.Array, camera: Camera,
+                        point_mask: jax.Array | None = None) -> HierarchicalFeatures:
+    """Readings 7-8: each feature's 3-D point (the valid-depth pixel of `point_mask` nearest its uv) and validity.
+
+    Args: tr: `trace_tree`'s dict (ids, level, response, uv, mass); depth (H, W) metres; mask (H, W) float32;
+      camera: the view's intrinsics; point_mask: (H, W) or None (= mask > 0.5).
+    """
+    ids, level, response, uv, mass = tr["ids"], tr["level"], tr["response"], tr["uv"], tr["mass"]
+    points, depth_ok = depth_to_points(jnp.asarray(depth, jnp.float32), camera)
+    pm = (mask > 0.5) if point_mask is None else (jnp.asarray(point_mask) > 0.5)
+    xyz, has_point = _nearest_points(uv, points, depth_ok & pm)
+    valid = (response > 0) & (mass > 0) & has_point & jnp.isfinite(response)
+    response = jnp.where(jnp.isfinite(response), response, 0.0)
+    return HierarchicalFeatures(
+        ids=ids,
+        level=level,
+        response=response,
+        uv=jnp.where(valid[:, None], uv, 0.0),
+        xyz=jnp.where(valid[:, None], xyz, 0.0).astype(jnp.float32),
+        valid=valid,
+    )
 
 
 def guided_map(params: Mapping, rgb: jax.Array, mask: jax.Array, slot: int, n_per_layer=(3, 3, 3),
@@ -355,8 +341,9 @@ def guided_map(params: Mapping, rgb: jax.Array, mask: jax.Array, slot: int, n_pe
 
     Recomputes the trace of `hierarchical_features` (same arguments: `mask` is the same dilated cluster
     mask, the image is masked before conv1 the same way) and back-propagates the slot's lowest unit to the
-    masked network input x; zero outside the unit's receptive field. Its weighted mean pixel centre is the
-    feature's `uv` (reading 6). `slot`, `n_per_layer` and `arch` are static.
+    masked network input x through receptive-field crops (`guided.guided_backprop_window`: one unit, one
+    picture); zero outside the unit's receptive field. Its weighted mean pixel centre is the feature's `uv`
+    (reading 6). `slot`, `n_per_layer` and `arch` are static.
     """
     n5, n4, _ = (int(n) for n in n_per_layer)
     slot = int(slot)
@@ -366,7 +353,7 @@ def guided_map(params: Mapping, rgb: jax.Array, mask: jax.Array, slot: int, n_pe
     _check("mask", mask, shape=tuple(rgb.shape[:2]), dtype_kind="fb")
     level = 5 if slot < n5 else (4 if slot < n5 + n5 * n4 else 3)  # breadth-first slot order
     mask = jnp.asarray(mask, jnp.float32)
-    tr = _trace(params, rgb, mask, n_per_layer, arch, True, backprop="none")  # the trace; one unit goes down
+    tr = trace_tree(params, rgb, mask, n_per_layer, arch, None)  # the trace; one unit goes down below
     channel = tr["ids"][slot, 5 - level]
     start, grad = guided_backprop_window(params, arch, tr["inputs"], tr["masks"], level, tr["units"][slot],
                                          channel, outputs=tr["outputs"])
@@ -384,16 +371,12 @@ def hierarchical_features(
     arch: str = "caffenet",
     *,
     point_mask: jax.Array | None = None,
-    crop: bool = True,
-    backprop: str = "windows",
-    transpose: str | tuple[str, ...] = "auto",
-    backward_dtype=None,
-    localize: str = "guided",
 ) -> HierarchicalFeatures:
     """Hierarchical CNN features of one masked RGB-D view (ICRA'17 §III-A; readings in the module docstring).
 
-    Unbatched; jit- and vmap-able (vmap over images, or over the cluster masks of one image). `n_per_layer`,
-    `arch`, `crop`, `backprop`, `transpose`, `backward_dtype` and `localize` are static.
+    Unbatched; jit- and vmap-able (vmap over images, or over the cluster masks of one image). `n_per_layer` and
+    `arch` are static. Localization: guided backprop on exact windows, batched over the units of a level
+    (reading 6; the reference forms are in `atgjax._reference.localisation`).
 
     Args:
       params: AlexNet parameters (conv1..conv5).
@@ -407,19 +390,6 @@ def hierarchical_features(
       arch: "caffenet" or "torchvision".
       point_mask: (H, W) pixels whose depth may localize a feature (default mask > 0.5); pass the undilated
         cluster so features never land on the supporting plane.
-      crop: back-propagate only through each unit's receptive-field window (exact; False = whole grids, the
-        per-unit reference path).
-      backprop: "windows" (default: all units of a level in one batched guided backward on exact windows,
-        `atgjax.vision.guided_windows`) or "crops" (one stride-aligned crop per unit and layer, session 1's path);
-        both are exact and agree to float rounding; "none" skips the localization (every feature invalid: the
-        benchmark's stage timings).
-      transpose: "windows" only: how the transposed convolutions run ("auto", "conv", "matmul", "s2d" or one
-        per layer; see `guided_windows.transpose_conv`).
-      backward_dtype: "windows" only: None (float32) or jnp.bfloat16 for the localization's transposed
-        convolutions (the trace and ids stay float32; pixels move by a fraction of a pixel).
-      localize: "guided" (default: the guided-backprop mean pixel, reading 6), "cell" (the receptive-field
-        centre of the feature's lowest unit, no guided backprop) or "peak" (the guided map's largest pixel;
-        backprop "windows" only): reading 9, alternatives for the repeatability benchmark.
 
     Returns:
       `HierarchicalFeatures` with K = N5 + N5·N4 + N5·N4·N3 slots: ids (K, 3) int32, level (K,) int32,
@@ -429,32 +399,7 @@ def hierarchical_features(
       ValueError: shapes, dtypes, camera size or n_per_layer do not fit (the message names the argument).
       TypeError: `camera` is not a `Camera`.
     """
-    _check_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask)
-    if localize not in LOCALIZE:
-        raise ValueError(f"localize: expected one of {LOCALIZE}, got {localize!r}")
-    if localize == "peak" and not (backprop == "windows" and crop):
-        raise ValueError(f"localize: 'peak' needs backprop='windows' and crop=True, got backprop={backprop!r}, "
-                         f"crop={crop!r}")
+    check_feature_inputs(rgb, depth, mask, camera, n_per_layer, arch, point_mask)
     mask = jnp.asarray(mask, jnp.float32)
-    if localize == "cell":
-        tr = _trace(params, rgb, mask, n_per_layer, arch, crop, backprop="none")
-        tr["uv"] = _cell_centres(tr["units"], tr["level"], arch)
-        tr["mass"] = jnp.ones_like(tr["response"])
-    else:
-        tr = _trace(params, rgb, mask, n_per_layer, arch, crop, backprop, transpose, backward_dtype,
-                    peak=localize == "peak")
-    ids, level, response, uv, mass = tr["ids"], tr["level"], tr["response"], tr["uv"], tr["mass"]
-
-    points, depth_ok = depth_to_points(jnp.asarray(depth, jnp.float32), camera)
-    pm = (mask > 0.5) if point_mask is None else (jnp.asarray(point_mask) > 0.5)
-    xyz, has_point = _nearest_points(uv, points, depth_ok & pm)
-    valid = (response > 0) & (mass > 0) & has_point & jnp.isfinite(response)
-    response = jnp.where(jnp.isfinite(response), response, 0.0)
-    return HierarchicalFeatures(
-        ids=ids,
-        level=level,
-        response=response,
-        uv=jnp.where(valid[:, None], uv, 0.0),
-        xyz=jnp.where(valid[:, None], xyz, 0.0).astype(jnp.float32),
-        valid=valid,
-    )
+    tr = trace_tree(params, rgb, mask, n_per_layer, arch, windows_localizer)
+    return features_from_trace(tr, depth, mask, camera, point_mask)
