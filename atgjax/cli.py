@@ -189,6 +189,10 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
+    if args.func in (_cmd_run, _cmd_bench, _cmd_train, _cmd_demo):
+        from atgjax.utils.jaxsetup import use_fast_cpu_compile
+
+        use_fast_cpu_compile()  # before JAX starts: faster CPU compiles, same arithmetic (ATGJAX_FAST_COMPILE=0: off)
     return int(args.func(args) or 0)
 
 

@@ -9,11 +9,7 @@ Every compile is kept in the persistent cache (not only those over 0.5 s), so no
 processes, reuse the suite's programs; ATGJAX_TEST_CACHE_MIN_S sets that threshold.
 """
 
-import hashlib
-import importlib.metadata
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -21,48 +17,14 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CACHE_DIR = Path(os.environ.get("ATGJAX_JAX_CACHE", REPO_ROOT / ".jax_cache"))
-FAST_COMPILE_FLAGS = ("--xla_cpu_use_fusion_emitters=false",)
 
+from atgjax.utils.jaxsetup import enable_compilation_cache, use_fast_cpu_compile  # noqa: E402
 
-def _gpu_plugin_installed() -> bool:
-    names = {(d.metadata["Name"] or "").lower().replace("_", "-") for d in importlib.metadata.distributions()}
-    return any(n.startswith(("jax-cuda", "jax-rocm", "jaxlib-cuda")) or n == "libtpu" for n in names)
-
-
-def _flags_accepted(flags) -> bool:
-    """XLA accepts `flags` (checked in a subprocess, since an unknown flag is fatal); cached per jaxlib version."""
-    try:
-        version = importlib.metadata.version("jaxlib")
-    except importlib.metadata.PackageNotFoundError:
-        return False
-    digest = hashlib.sha256(" ".join(flags).encode()).hexdigest()[:12]
-    stamp = CACHE_DIR / f"xla_flags_ok-{version}-{digest}"
-    if stamp.exists():
-        return True
-    env = dict(os.environ, XLA_FLAGS=" ".join(flags), JAX_PLATFORMS="cpu")
-    probe = "import jax, jax.numpy as jnp; jax.block_until_ready(jax.jit(lambda x: x + 1)(jnp.zeros(2)))"
-    ok = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, timeout=300).returncode == 0
-    if ok:
-        CACHE_DIR.mkdir(parents=True, exist_ok=True)
-        stamp.write_text(version + "\n")
-    return ok
-
-
-def _use_fast_compile_flags() -> None:
-    if os.environ.get("ATGJAX_TEST_FAST_COMPILE", "1") == "0" or _gpu_plugin_installed():
-        return
-    current = os.environ.get("XLA_FLAGS", "")
-    missing = [f for f in FAST_COMPILE_FLAGS if f.split("=")[0] not in current]
-    if missing and _flags_accepted(missing):
-        os.environ["XLA_FLAGS"] = " ".join([current, *missing]).strip()
-
-
-_use_fast_compile_flags()  # before jax creates its CPU client (and inherited by notebook kernels)
+if os.environ.get("ATGJAX_TEST_FAST_COMPILE", "1") != "0":
+    use_fast_cpu_compile(CACHE_DIR)  # before jax creates its CPU client (and inherited by subprocesses)
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
-
-from atgjax.utils.jaxsetup import enable_compilation_cache  # noqa: E402
 
 enable_compilation_cache(CACHE_DIR)
 # Keep small compiles too: notebook kernels run in other processes and then find them in the cache.
