@@ -63,6 +63,9 @@ STUDIES: dict[str, Study] = {s.name: s for s in (
     Study("pose_estimation", "atgjax.studies.pose_estimation:default_config",
           "atgjax.studies.pose_estimation:resolve_config", "atgjax.studies.pose_estimation:run_from_config"),
     Study("demo", "atgjax.studies.demo:default_config", None, "atgjax.studies.demo:run_from_config"),
+    Study("drill_servo", "atgjax.studies.drill_servo_config:default_config",
+          "atgjax.studies.drill_servo_config:resolve_config", "atgjax.studies.drill_servo:run_from_config",
+          "atgjax.studies.drill_servo_config:check_output_folder"),
 )}
 
 
