@@ -61,3 +61,6 @@ refine:
   n_demos: [2, 5]
   move_steps: null       # physics steps of the differentiated a_VV move; null = controller.move_steps
 run: {chunk_trials: 5, progress: true, resume: true, pools_per_call: null}  # null: every pool in one sweep call
+# trial videos (GIF): one successful and one failed trial per n, linked from report.md (atgjax.studies.videos); off:
+# they compile the single-world agent step (minutes on a 2-core CPU); --set output.videos=true turns them on
+output: {videos: false}

@@ -8,3 +8,4 @@
 experiment: socket_placement
 vision:
   features: oracle
+output: {videos: false}  # a diagnostic: no trial videos

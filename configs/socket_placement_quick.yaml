@@ -9,3 +9,4 @@ refine:
   enabled: true
   steps: 5        # through MJX physics: each step is a differentiated move (the compile dominates)
   n_demos: [2]
+output: {videos: false}  # no trial videos in the smoke run

@@ -37,7 +37,8 @@ DATA_DIR = Path(__file__).parent / "data"
 # pytest-xdist (`make test`: 2 workers, `--dist loadfile`) each file runs whole on one worker, so a long file
 # collected late would run alone at the end; the rest keep pytest's order. Tests do not depend on the order.
 LONGEST_FIRST = (
-    "test_socket_placement.py", "test_search.py", "test_sim_rollout_record.py", "test_rollout.py", "test_train.py",
+    "test_socket_placement.py", "test_drill_servo.py", "test_search.py", "test_sim_rollout_record.py", "test_rollout.py",
+    "test_train.py", "test_batch_robustness.py",
     "test_refine.py", "test_hierarchical.py", "test_likelihood_aspect_order.py", "test_repeatability.py",
     "test_guided_windows.py", "test_pose_estimation.py", "test_controllers.py", "test_plan_tables.py",
     "test_learn_demonstrators.py", "test_agent.py",

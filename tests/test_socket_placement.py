@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -193,12 +194,18 @@ TOY_POOLS = {**TOY, "grid": {"r_xy_m": [[-0.02, 0.0]], "r_theta_rad": [-0.2], "b
              "run": {**TOY["run"], "pools_per_call": 2}}
 
 
-def test_three_pools_end_to_end_pool0_is_the_single_pool_run(toy_run, tmp_path):
+@pytest.fixture(scope="module")
+def pools_run(toy_run, tmp_path_factory):
+    """TOY_POOLS run in this process (after the toy run, so its compiled programs are reused)."""
     from atgjax.studies.socket_placement import run_from_config
 
+    out = tmp_path_factory.mktemp("sp_pools") / "pools"
+    return out, run_from_config({"experiment": "socket_placement", **TOY_POOLS}, out)
+
+
+def test_three_pools_end_to_end_pool0_is_the_single_pool_run(toy_run, pools_run):
     toy_out, _ = toy_run
-    out = tmp_path / "pools"
-    summary = run_from_config({"experiment": "socket_placement", **TOY_POOLS}, out)
+    out, summary = pools_run
     rows = {v: results.read_csv(out / results.csv_name(v)) for v in ("main", "single_demo2")}
     for v, rs in rows.items():
         assert sorted((r["pool"], r["n_demos"], r["trial"]) for r in rs) == [(p, 1, t) for p in (0, 1, 2) for t in range(3)], v
@@ -233,6 +240,59 @@ def test_three_pools_end_to_end_pool0_is_the_single_pool_run(toy_run, tmp_path):
     # (the toy run), and each pool's demonstrations are a pure function of demos.seed + p (checked above); a
     # second 3-pool run is left out to keep the suite fast (test_same_seed_same_results_and_resume compares
     # whole files of two runs).
+
+
+def _comparable_summary(path):
+    """summary.json without what legitimately differs between an interrupted and an uninterrupted run."""
+    import json
+
+    s = json.loads(path.read_text())
+    for k in ("timings_s", "resumed_trials"):
+        s.pop(k)
+    s["config"]["run"].pop("progress")  # the killed run shows progress (its lines time the kill)
+    return s
+
+
+def test_sigkill_mid_sweep_then_restart_loses_and_duplicates_nothing(pools_run, tmp_path):
+    """Issue 18: `atgjax run` killed with SIGKILL while it computes the second chunk of trials (a seeded moment
+    after the first chunk was stored), then restarted, ends with results.csv, results_single_demo2.csv and
+    summary.json equal to the uninterrupted run's (`pools_run`, the same config in this process)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import jax
+    import yaml
+
+    ref_out, _ = pools_run
+    cfg_path = tmp_path / "pools.yaml"
+    cfg_path.write_text(yaml.safe_dump({"experiment": "socket_placement", **TOY_POOLS,
+                                        "run": {**TOY_POOLS["run"], "progress": True}}))
+    out = tmp_path / "killed"
+    env = {**__import__("os").environ, "ATGJAX_JAX_CACHE": str(jax.config.jax_compilation_cache_dir),
+           "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, "-m", "atgjax.cli", "run", str(cfg_path), "--out", str(out)]
+    delay = np.random.default_rng(18).uniform(0.0, 2.0)  # seeded moment inside the second chunk
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    seen = []
+    for line in proc.stdout:  # progress lines; the first chunk of 2 trials is stored when "sweep: 2/3" prints
+        seen.append(line)
+        if "sweep: 2/3 trials" in line:
+            time.sleep(delay)
+            proc.send_signal(signal.SIGKILL)
+            break
+    proc.wait(timeout=600)
+    assert proc.returncode == -signal.SIGKILL, "".join(seen)[-2000:]
+    stored = results.read_csv(out / "results.csv")
+    assert 0 < len(stored) < len(results.read_csv(ref_out / "results.csv"))  # killed with work left
+    n_stored = sum(len(results.read_csv(f)) for f in out.glob("results*.csv"))
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert f"set-up (resumed {n_stored} finished trials)" in done.stderr  # the stored chunk was not rerun
+    for name in ("results.csv", "results_single_demo2.csv"):
+        assert (out / name).read_text() == (ref_out / name).read_text(), name
+    assert _comparable_summary(out / "summary.json") == _comparable_summary(ref_out / "summary.json")
 
 
 def test_demo_own_pose_reaches_small_error(toy_run):
@@ -284,6 +344,39 @@ def test_notebook_runs_at_toy_size(toy_run, tmp_path, monkeypatch, capsys):
     assert ns["summary"]["resumed_trials"] == n_rows > 0  # nothing rerun
     shown = capsys.readouterr().out
     assert summary["headline"] in shown
+
+
+def test_explore_notebook_runs_at_toy_size(toy_run, monkeypatch, tmp_path):
+    """experiments/explore_socket.ipynb in this process at the toy size (its sweep is the toy run's compiled
+    program): demonstrations, ATGs, the traced view, one trial's steps from the agent loop's record, a small sweep.
+    Every MAP node and executed edge is one of the task's, the a_VV acts first from two distinct nodes, the record
+    agrees with the sweep's own outputs, and the pictures are written."""
+    import jax
+    import matplotlib
+
+    from test_notebooks import run_cells
+
+    matplotlib.use("Agg")
+    monkeypatch.setenv("ATGJAX_REPO", str(Path(__file__).resolve().parents[1]))
+    monkeypatch.setenv("ATGJAX_NB_CONFIG", "configs/socket_placement.yaml")
+    monkeypatch.setenv("ATGJAX_NB_OUT", str(tmp_path))
+    monkeypatch.setenv("ATGJAX_JAX_CACHE", str(jax.config.jax_compilation_cache_dir))
+    ns = run_cells("explore_socket.ipynb")
+    assert {k: ns["OVERRIDES"][k] for k in ("grid", "demos", "camera", "controller")} == \
+        {k: TOY[k] for k in ("grid", "demos", "camera", "controller")}  # the toy run's shapes, as it ships
+    assert ns["distilled"].n_demos == 2 and len(ns["distilled"].step_nodes) == 2
+    out, rec = ns["out"], ns["rec"]
+    n_steps = rec["edge"].shape[0]
+    assert n_steps == socket_config.resolve_config({"experiment": "socket_placement", **TOY})["controller"][
+        "max_iterations"] + 1
+    assert np.all((rec["map_nodes"] >= -1) & (rec["map_nodes"] < 4)) and np.all((rec["edge"] >= -1) & (rec["edge"] < 3))
+    assert int(rec["edge"][0]) in (0, 1) and int(rec["kind"][0]) == 2  # the a_VV (either edge of its pair) acts first
+    assert sorted(rec["map_nodes"][0].tolist()) == [0, 1]  # tool and target recognised, distinct nodes
+    assert int(np.sum(rec["kind"] == 2)) == int(out["iterations"][0, 1])  # the record and the sweep's count agree
+    assert float(np.asarray(out["steps"]["error_m"])[0, 1, 0]) > 0  # the trial starts off its goal
+    assert np.all(np.isfinite(np.asarray(out["socket_error_m"])))
+    for name in ("atg_single.png", "atg_distilled.png", "traced_features.png", "explore_accuracy.png"):
+        assert (tmp_path / name).is_file(), name
 
 
 def test_fingerprint_carries_the_code_identity():

@@ -349,7 +349,7 @@ def agent_trials(worlds, st: AgentStatic, ae: AgentEpisode) -> dict:
     """b trials (a batch of worlds) under each of the A tasks of `st`: the agent loop for every (trial, task)
     as one batch (`atgjax.agent.run_batch`), outputs (b, A): socket_error_m (at the seating a_RP, Fig. 11's
     metric; at the end if it never ran), seated_error_m, success, iterations (a_VV executions), edge_ok (the a_VV
-    could run at the first step) and the search's columns."""
+    could run at the first step), the search's columns, and "steps": the per-step record (b, A, T, ...)."""
     from atgjax.agent import run_batch
 
     lc = ae.lcfg
@@ -378,6 +378,12 @@ def agent_trials(worlds, st: AgentStatic, ae: AgentEpisode) -> dict:
     seated_err = jnp.linalg.norm(out_w.data.site_xpos[:, ae.socket_site] - target, axis=-1)
     out = {"socket_error_m": err, "seated_error_m": seated_err, "success": seated_err <= lc.seated_tol_m,
            "iterations": jnp.sum(kind == KIND_VV, axis=0).astype(jnp.int32), "edge_ok": info["vv_ok"][0]}
+    # The agent's record of every step (T steps on a trailing axis after (b, a)): MAP node per cluster, the
+    # executed edge (-1 none) and its kind, the hand move, the Fig. 11 error before the step's action. What the
+    # notebook shows step by step; it costs no extra compile (same program).
+    steps = {"map_nodes": info["map_nodes"], "edge": info["edge"], "kind": info["kind"], "move": info["move"],
+             "error_m": info["probe"]}
+    out["steps"] = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, 1), steps)  # (B, T, ...)
     if "search" in info:
         sst = jax.tree_util.tree_map(pick, info["search"])
         out.update({k: jnp.where(seated, v, jnp.zeros_like(v)) for k, v in search_outputs(sst).items()})

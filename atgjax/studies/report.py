@@ -73,8 +73,8 @@ def _frac(x) -> str:
 def render_report(summary: dict[str, Any]) -> str:
     """Markdown text of report.md from a summary dict (as written to summary.json), section by section."""
     lines: list[str] = []
-    for section in (_intro, _fig11, _per_pool, _shape_and_goals, _table2, _refine, _timings, _simplifications,
-                    _footer):
+    for section in (_intro, _fig11, _per_pool, _shape_and_goals, _table2, _refine, _videos, _timings,
+                    _simplifications, _footer):
         lines.extend(section(summary))
     return "\n".join(lines)
 
@@ -213,6 +213,30 @@ def _refine(summary: dict[str, Any]) -> list[str]:
         return []
     return ["## Beyond the paper: offsets refined by gradient descent on the demonstrations", "",
             ref.get("note", ""), ""]
+
+
+def _videos(summary: dict[str, Any]) -> list[str]:
+    """Links to the trial videos (`summary["videos"]`, written by atgjax.studies.videos; paths relative to the
+    report)."""
+    videos = summary.get("videos") or {}
+    if not videos:
+        return []
+    lines = ["## Trial videos: one successful and one failed trial per number of demonstrations", ""]
+    if videos.get("error"):
+        lines.extend([videos["error"], ""])
+    if videos.get("legend"):
+        lines.extend([videos["legend"], ""])
+    for item in videos.get("items", []):
+        outcome = "success" if item["sweep_success"] else "failure"
+        note = "" if item["agrees_with_sweep"] else (
+            f" (the unbatched re-run {'seated' if item['rerun_success'] else 'did not seat'}: batched and unbatched "
+            "programs round differently)")
+        lines.extend([f"n = {item['n_demos']}, trial {item['trial']}, {outcome}{note}:", "",
+                      f"![n = {item['n_demos']}, trial {item['trial']}, {outcome}]({item['file']})", ""])
+    lines.extend(f"- {why}" for why in videos.get("skipped", []))
+    if videos.get("skipped"):
+        lines.append("")
+    return lines
 
 
 def _timings(summary: dict[str, Any]) -> list[str]:

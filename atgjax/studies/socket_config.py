@@ -154,6 +154,13 @@ def default_config() -> dict[str, Any]:
             # 3 min: use 1 on CPUs.
             "pools_per_call": None,
         },
+        "output": {
+            # trial videos (GIF, atgjax.studies.videos): one successful and one failed trial per n, re-run on the
+            # agent loop after the sweep and rendered with mujoco.Renderer; linked from report.md. Off by default:
+            # the re-run compiles the single-world agent step (2-8 min on a 2-core CPU), which would take the main
+            # job past its CPU time budget; `--set output.videos=true` turns them on.
+            "videos": False,
+        },
     }
 
 
@@ -214,6 +221,8 @@ def resolve_config(config: dict[str, Any] | None) -> dict[str, Any]:
         raise ConfigError(f"run.pools_per_call: expected null (all pools in one call) or an integer >= 1, got {ppc!r}")
     if int(cfg["run"]["chunk_trials"]) < 1:
         raise ConfigError(f"run.chunk_trials: expected >= 1, got {cfg['run']['chunk_trials']}")
+    if not isinstance(cfg["output"]["videos"], bool):
+        raise ConfigError(f"output.videos: expected true or false, got {cfg['output']['videos']!r}")
     return cfg
 
 
@@ -320,5 +329,6 @@ def config_fingerprint(cfg: dict[str, Any]) -> dict[str, Any]:
 
     out = copy.deepcopy(cfg)
     out.pop("run", None)
+    out.pop("output", None)  # videos are drawn from the results, they do not change them
     out["code"] = code_identity()
     return out

@@ -158,7 +158,7 @@ def run(cfg: dict[str, Any], out_dir: Path) -> dict[str, Any]:
     timings.update({f"stage_{k}": v for k, v in sim.timings.items()})
     summary = _summarise(cfg, pools, store, full_grid, trials, identity)
     summary["timings_s"] = {**timings, "total_s": time.perf_counter() - t0}
-    _write_outputs(summary, pools, out_dir)
+    _write_outputs(summary, pools, out_dir, sim, log)
     log(f"done: {summary['headline']}")
     return summary
 
@@ -305,8 +305,9 @@ def _summarise(cfg: dict[str, Any], pools, store, full_grid, trials, identity) -
     }
 
 
-def _write_outputs(summary: dict[str, Any], pools, out_dir: Path) -> None:
-    """The accuracy plot (error bars across pools), pool 0's selected tool features, summary.json and report.md."""
+def _write_outputs(summary: dict[str, Any], pools, out_dir: Path, sim=None, log=None) -> None:
+    """The accuracy plot (error bars across pools), pool 0's selected tool features, the trial videos (when
+    output.videos and a `sim` is given), summary.json and report.md."""
     from atgjax.studies import plots, report
 
     curves = {"ATG": summary["per_n_demos"]}
@@ -324,6 +325,11 @@ def _write_outputs(summary: dict[str, Any], pools, out_dir: Path) -> None:
         plots.plot_selected_features(panels, out_dir / "features.png")
     # relative to out_dir: report.md shows them in any Markdown viewer
     summary["pictures"] = {"accuracy": "accuracy_vs_demos.png", "features": "features.png" if panels else None}
+    if sim is not None and summary["config"]["output"]["videos"]:  # after the results: atgjax.studies.videos
+        from atgjax.studies.videos import write_study_videos
+
+        summary["videos"] = write_study_videos(summary, pools, sim, out_dir, log)
+        summary["timings_s"]["videos_s"] = summary["videos"]["seconds"]
     atomic_write_json(out_dir / "summary.json", summary)
     report.write_report(summary, out_dir / "report.md")
 
