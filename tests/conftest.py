@@ -1,8 +1,9 @@
 """Test configuration: strict numerics, a persistent JAX compile cache, fast XLA compiles, headless MuJoCo.
 
 The suite is compile-bound (tiny shapes, many distinct programs), so on the CPU it asks XLA for the classic
-(non-MLIR) fusion emitters, which compile these programs 1.3-2.4x faster with the same IEEE arithmetic and no
-run-time cost measured here (LLVM -O0 compiles faster still but doubles the run time of the heavier programs: a
+(non-MLIR) fusion emitters (`atgjax.utils.jaxsetup.use_fast_cpu_compile`, as the CLI does), which compile these
+programs 1.3-2.4x faster with the same operations (float rounding differs by ~1e-6 relative) and no run-time cost
+measured here (LLVM -O0 compiles faster still but doubles the run time of the heavier programs: a
 wash over the suite, so not used). The flag is checked once per jaxlib version in a subprocess (XLA aborts on a
 flag it does not know) and only used where no GPU plugin is installed. Opt out with ATGJAX_TEST_FAST_COMPILE=0.
 Every compile is kept in the persistent cache (not only those over 0.5 s), so notebook kernels, which are other

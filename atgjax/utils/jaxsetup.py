@@ -2,8 +2,11 @@
 (non-MLIR) fusion emitters (compiles are slow on small CPUs and dominate the studies' run time there).
 
 XLA's CPU backend compiles the studies' programs (MJX physics, the CNN trace) 1.3-2.4x faster with
-`--xla_cpu_use_fusion_emitters=false`, with the same IEEE arithmetic and no run-time cost measured on the 2-core
-machine (docs/benchmarks.md). `use_fast_cpu_compile()` adds the flag to $XLA_FLAGS before JAX creates its CPU
+`--xla_cpu_use_fusion_emitters=false` (no run-time cost measured on the 2-core machine, docs/benchmarks.md). The
+operations are the same but their float rounding is not: on the socket scene, 100 MJX steps and the CNN features of
+two worlds differed by at most 1.7e-6 (qpos), 2.4e-7 m (feature points) and 8.6e-6 (responses), with the same
+feature ids (2026-12-18). Each setting is deterministic; the flags are part of the results' code identity
+(`atgjax.utils.provenance.code_identity`), so a resumed run never mixes the two. `use_fast_cpu_compile()` adds the flag to $XLA_FLAGS before JAX creates its CPU
 client, only where no GPU/TPU plugin is installed and only after a subprocess showed that this jaxlib accepts it
 (XLA aborts on a flag it does not know; the check is stamped per jaxlib version in the compile cache folder).
 Opt out with ATGJAX_FAST_COMPILE=0.

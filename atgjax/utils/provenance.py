@@ -28,7 +28,12 @@ def git_sha() -> str | None:
 
 
 def code_identity() -> dict[str, str | None]:
-    """{"atgjax": package version, "git_sha": `git_sha()`}: results computed by other code differ from these."""
+    """{"atgjax": package version, "git_sha": `git_sha()`, "xla_flags": $XLA_FLAGS}: results computed by other
+    code differ from these. XLA's flags are part of it because they change float rounding (e.g. the CPU fast-compile
+    flag of `atgjax.utils.jaxsetup`: ~1e-6 relative on the socket scene's physics and features), so a resumed run
+    never mixes trials computed under different flags."""
+    import os
+
     import atgjax
 
-    return {"atgjax": atgjax.__version__, "git_sha": git_sha()}
+    return {"atgjax": atgjax.__version__, "git_sha": git_sha(), "xla_flags": os.environ.get("XLA_FLAGS", "")}
