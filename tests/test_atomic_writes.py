@@ -306,6 +306,8 @@ def _direct_writes(source: str, rel: str) -> list[str]:
                 # writing into an in-memory buffer (then handed to the atomic helper) is fine
                 if isinstance(first, ast.Name) and first.id in ("buf", "b", "bio", "buffer"):
                     continue
+                if isinstance(first, ast.Constant) and first.value == "<bytes>":  # imageio: encode to bytes
+                    continue
                 if name == "save" and isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) \
                         and f.value.id in ("np", "numpy", "torch"):
                     found.append(f"{rel}:{node.lineno} {f.value.id}.save")

@@ -254,9 +254,9 @@ def _comparable_summary(path):
 
 
 def test_sigkill_mid_sweep_then_restart_loses_and_duplicates_nothing(pools_run, tmp_path):
-    """Issue 18: `atgjax run` killed with SIGKILL while it computes the second chunk of trials (a seeded moment
-    after the first chunk was stored), then restarted, ends with results.csv, results_single_demo2.csv and
-    summary.json equal to the uninterrupted run's (`pools_run`, the same config in this process)."""
+    """Issue 18: `atgjax run` (a subprocess) killed with SIGKILL while it computes the second chunk of trials (a
+    seeded moment after the first chunk was stored), then restarted on the same folder, ends with results.csv,
+    results_single_demo2.csv and summary.json equal to the uninterrupted run's (`pools_run`, the same config)."""
     import signal
     import subprocess
     import sys
@@ -287,9 +287,13 @@ def test_sigkill_mid_sweep_then_restart_loses_and_duplicates_nothing(pools_run, 
     stored = results.read_csv(out / "results.csv")
     assert 0 < len(stored) < len(results.read_csv(ref_out / "results.csv"))  # killed with work left
     n_stored = sum(len(results.read_csv(f)) for f in out.glob("results*.csv"))
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    assert f"set-up (resumed {n_stored} finished trials)" in done.stderr  # the stored chunk was not rerun
+    # The restart: the same config into the same folder, here in this process (its programs are compiled: a second
+    # subprocess would only retrace them), as `atgjax run` would do it.
+    from atgjax.studies.socket_placement import run_from_config
+    from atgjax.utils.config import load_config
+
+    summary = run_from_config(load_config(cfg_path), out)
+    assert summary["resumed_trials"] == n_stored  # the stored chunk was not rerun
     for name in ("results.csv", "results_single_demo2.csv"):
         assert (out / name).read_text() == (ref_out / name).read_text(), name
     assert _comparable_summary(out / "summary.json") == _comparable_summary(ref_out / "summary.json")

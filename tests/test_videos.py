@@ -33,19 +33,20 @@ def test_choose_trials_first_success_and_failure_per_n():
 
 
 def test_output_videos_switch():
-    assert socket_config.resolve_config({})["output"]["videos"] is True
+    assert socket_config.resolve_config({})["output"]["videos"] is False  # off by default (compile cost)
+    assert socket_config.resolve_config({"output": {"videos": True}})["output"]["videos"] is True
     for bad in (1, "yes", None):
         with pytest.raises(ValueError, match=r"output\.videos"):
             socket_config.resolve_config({"output": {"videos": bad}})
     # Videos do not change results: switching them does not block resuming a folder.
-    assert socket_config.config_fingerprint(socket_config.resolve_config({"output": {"videos": False}})) == \
+    assert socket_config.config_fingerprint(socket_config.resolve_config({"output": {"videos": True}})) == \
         socket_config.config_fingerprint(socket_config.resolve_config({}))
     from pathlib import Path
 
     from atgjax.utils.config import load_config
 
     repo = Path(__file__).resolve().parents[1]
-    assert load_config(repo / "configs" / "socket_placement.yaml")["output"]["videos"] is True
+    assert load_config(repo / "configs" / "socket_placement.yaml")["output"]["videos"] is False
     for name in ("socket_placement_quick.yaml", "socket_placement_oracle.yaml"):
         assert load_config(repo / "configs" / name)["output"]["videos"] is False, name
 

@@ -50,9 +50,11 @@ def _flags_accepted(flags, stamp_dir: Path) -> bool:
     except (OSError, subprocess.SubprocessError):
         return False
     if ok:
+        from atgjax.utils.io import atomic_write_text
+
         try:
             stamp.parent.mkdir(parents=True, exist_ok=True)
-            stamp.write_text(version + "\n")
+            atomic_write_text(stamp, version + "\n")
         except OSError:
             pass
     return ok
