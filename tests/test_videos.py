@@ -1,6 +1,7 @@
 """Trial videos (atgjax.studies.videos): trial choice, frames with their markers, the GIF file, the report's links
 and the config switch. Cheap: the frames are drawn from a record built from the demonstrations' own worlds and
-observations (no agent-loop compile); `record_trial` on the agent loop runs in tests/test_notebooks.py."""
+observations (no agent-loop compile). `record_trial` (the single-world re-run on the agent loop) is NOT run by the
+suite: its compile takes minutes on the 2-core CPU (videos are off by default for the same reason)."""
 
 from __future__ import annotations
 
@@ -9,15 +10,7 @@ import pytest
 
 from atgjax.studies import socket_config
 
-# The toy size of tests/test_socket_placement.py (same static shapes: its compiled programs are reused).
-TOY = {
-    "grid": {"max_trials": 2},
-    "demos": {"pool_size": 2, "n_demos": [1, 2]},
-    "camera": {"width_px": 67, "height_px": 67},
-    "controller": {"max_iterations": 1},
-    "refine": {"enabled": True, "steps": 3, "n_demos": [2]},
-    "run": {"chunk_trials": 2, "progress": False},
-}
+from test_socket_placement import TOY  # the toy size (same static shapes: its compiled programs are reused)
 
 
 def test_choose_trials_first_success_and_failure_per_n():
