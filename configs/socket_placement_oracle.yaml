@@ -1,5 +1,5 @@
 # DIAGNOSTIC variant of the socket-placement study (not the paper's method): the CNN features are replaced by
-# fixed object points read from the simulator (atgjax.studies.perception.ORACLE_POINTS: handle, head, socket
+# fixed object points read from the simulator (atgjax.perception.ORACLE_POINTS: handle, head, socket
 # centre and tip of the ratchet; bolt top/base and plate points), i.e. perfectly re-identified features at
 # their exact positions. Everything else (demonstrations, distillation,
 # aspect matching, the a_VV loop, MJX physics, seating) is the study's own. It separates the ATG loop's
