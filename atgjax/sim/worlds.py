@@ -271,15 +271,30 @@ def _make_worlds_jit(mjx_model, base, base_eq, r_xy, r_theta, b_xy, hand_q, obj_
     return jax.vmap(one)(r_xy, r_theta, b_xy, hand_q, obj_xy, obj_theta)
 
 
+# The ratchet paper's test grid (000 §IV-D, Fig. 11), metres / radians: r_xy the ratchet's in-hand offset,
+# r_theta its in-hand angle, b_xy the bolt platform's offset on the table.
+PAPER_R_XY_M = ((0.0, 0.0), (0.02, 0.0), (0.0, 0.02), (-0.02, 0.0), (0.0, -0.02))
+PAPER_R_THETA_RAD = (-0.2, -0.1, 0.0, 0.1, 0.2)
+PAPER_B_XY_M = ((0.0, 0.0), (0.03, 0.0), (0.0, 0.03), (-0.03, 0.0), (0.0, -0.03))
+
+
+def grid_rows(r_xy_m=PAPER_R_XY_M, r_theta_rad=PAPER_R_THETA_RAD, b_xy_m=PAPER_B_XY_M) -> np.ndarray:
+    """Every combination as (N, 5) float64 rows (r_x, r_y, r_theta, b_x, b_y), r_xy slowest, b_xy fastest (the
+    paper's trial order: index = 25 i_rxy + 5 i_rtheta + i_bxy with the defaults)."""
+    import itertools
+
+    rows = [(rxy[0], rxy[1], rth, bxy[0], bxy[1]) for rxy, rth, bxy in
+            itertools.product(np.asarray(r_xy_m, np.float64), np.asarray(r_theta_rad, np.float64).reshape(-1),
+                              np.asarray(b_xy_m, np.float64))]
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 5)
+
+
 def paper_grid() -> Perturbation:
-    """The 125 perturbations of the ratchet paper's Fig. 11 (ICRA'17 §IV-D), r_xy-major order:
+    """The 125 perturbations of the ratchet paper's Fig. 11 (000 §IV-D), r_xy-major order:
     r_xy ∈ {(0,0),(2,0),(0,2),(−2,0),(0,−2)} cm × r_θ ∈ {−0.2,−0.1,0,0.1,0.2} rad × b_xy ∈ {(0,0),(3,0),(0,3),
     (−3,0),(0,−3)} cm."""
-    r_xy = np.array([(0, 0), (2, 0), (0, 2), (-2, 0), (0, -2)], np.float32) * 0.01
-    r_theta = np.array([-0.2, -0.1, 0.0, 0.1, 0.2], np.float32)
-    b_xy = np.array([(0, 0), (3, 0), (0, 3), (-3, 0), (0, -3)], np.float32) * 0.01
-    i, j, k = np.meshgrid(np.arange(5), np.arange(5), np.arange(5), indexing="ij")
-    return Perturbation.create(r_xy[i.ravel()], r_theta[j.ravel()], b_xy[k.ravel()])
+    rows = grid_rows().astype(np.float32)
+    return Perturbation.create(rows[:, 0:2], rows[:, 2], rows[:, 3:5])
 
 
 def to_mujoco_data(model, worlds: Worlds, i: int):

@@ -16,14 +16,10 @@ nothing the learner sees lies on the test grid.
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 
-# The paper's values, converted to metres / radians (000 §IV-D).
-PAPER_R_XY_M = ((0.0, 0.0), (0.02, 0.0), (0.0, 0.02), (-0.02, 0.0), (0.0, -0.02))
-PAPER_R_THETA_RAD = (-0.2, -0.1, 0.0, 0.1, 0.2)
-PAPER_B_XY_M = ((0.0, 0.0), (0.03, 0.0), (0.0, 0.03), (-0.03, 0.0), (0.0, -0.03))
+# The paper's values, converted to metres / radians (000 §IV-D); one home: atgjax.sim.worlds.
+from atgjax.sim.worlds import PAPER_B_XY_M, PAPER_R_THETA_RAD, PAPER_R_XY_M, grid_rows  # noqa: F401
 
 # Column order of a perturbation row.
 PERTURBATION_COLUMNS = ("r_x_m", "r_y_m", "r_theta_rad", "b_x_m", "b_y_m")
@@ -52,11 +48,7 @@ def paper_grid(r_xy_m=PAPER_R_XY_M, r_theta_rad=PAPER_R_THETA_RAD, b_xy_m=PAPER_
             raise ValueError(f"{name}: expected a non-empty list of (x, y) pairs, got shape {arr.shape}")
     if r_theta.size == 0:
         raise ValueError("r_theta_rad: expected a non-empty list of angles")
-    rows = [
-        (rxy[0], rxy[1], rth, bxy[0], bxy[1])
-        for rxy, rth, bxy in itertools.product(r_xy, r_theta, b_xy)
-    ]
-    return np.asarray(rows, dtype=np.float64)
+    return grid_rows(r_xy, r_theta, b_xy)
 
 
 def select_trials(grid: np.ndarray, max_trials: int | None, seed: int = 0) -> np.ndarray:
