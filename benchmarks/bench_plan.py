@@ -181,7 +181,7 @@ def _run_case(name, g, n_calls, repeats, ref_repeats, scan_repeats, device, scan
     import jax.numpy as jnp
 
     from atgjax.actions import as_arrays
-    from atgjax.graph import Observation, PlannerParams, plan_step
+    from atgjax.graph import PlanObservation, PlannerParams, plan_step
     from atgjax._reference.planner_variants import plan_step_variant
     from atgjax.graph.planner import _plan_step, _plan_step_jit
 
@@ -194,7 +194,7 @@ def _run_case(name, g, n_calls, repeats, ref_repeats, scan_repeats, device, scan
     base_obs = dict(cluster_valid=jnp.ones((N_CLUSTERS,), bool), feature_ids=-jnp.ones((n_feat, 3), jnp.int32),
                     feature_xyz=jnp.zeros((n_feat, 3)), feature_valid=jnp.zeros((n_feat,), bool),
                     frame_pos=jnp.zeros((n_frames, 3)), frame_quat=jnp.tile(jnp.array([1.0, 0, 0, 0]), (n_frames, 1)))
-    dev_inputs = [(jnp.asarray(x["belief"]), Observation(loglik=jnp.asarray(x["loglik"]), **base_obs),
+    dev_inputs = [(jnp.asarray(x["belief"]), PlanObservation(loglik=jnp.asarray(x["loglik"]), **base_obs),
                    as_arrays(_rp(x["dx"])), jnp.asarray(True), jnp.asarray(x["goal"], jnp.int32)) for x in inputs]
     dev_inputs = jax.device_put(dev_inputs)
     reps = max(1, scan_steps // N_INPUTS)

@@ -195,7 +195,7 @@ def test_predict_tables_three_nodes_by_hand():
 
 def _obs(loglik, n_feat=4, n_frames=2):
     c = loglik.shape[0]
-    return G.Observation(loglik=jnp.asarray(loglik, jnp.float32), cluster_valid=jnp.ones((c,), bool),
+    return G.PlanObservation(loglik=jnp.asarray(loglik, jnp.float32), cluster_valid=jnp.ones((c,), bool),
                          feature_ids=-jnp.ones((n_feat, 3), jnp.int32), feature_xyz=jnp.zeros((n_feat, 3)),
                          feature_valid=jnp.zeros((n_feat,), bool), frame_pos=jnp.zeros((n_frames, 3)),
                          frame_quat=jnp.tile(jnp.array([1.0, 0, 0, 0]), (n_frames, 1)))

@@ -20,7 +20,7 @@ def rp(dx):
 
 def _obs(loglik, cluster_valid=None, n_feat=4, n_frames=2):
     c = loglik.shape[0]
-    return G.Observation(
+    return G.PlanObservation(
         loglik=jnp.asarray(loglik, jnp.float32),
         cluster_valid=jnp.ones((c,), bool) if cluster_valid is None else jnp.asarray(cluster_valid),
         feature_ids=-jnp.ones((n_feat, 3), jnp.int32), feature_xyz=jnp.zeros((n_feat, 3)),

@@ -29,7 +29,7 @@ from atgjax.graph.ops import (
     union,
 )
 from atgjax.graph.planner import (
-    Observation,
+    PlanObservation,
     PlannerParams,
     PlanResult,
     distances_to_goal,
@@ -54,7 +54,7 @@ __all__ = [
     "Edge",
     "FilterParams",
     "Node",
-    "Observation",
+    "PlanObservation",
     "PlanResult",
     "PlannerParams",
     "chain",

@@ -67,7 +67,7 @@ class PlannerParams:
 
 
 @struct.dataclass
-class Observation:
+class PlanObservation:
     """What one time step observes (C clusters, S bank slots, M features, F robot frames).
 
     Attributes:
@@ -273,7 +273,7 @@ def plan_from_maps(datg: DeviceATG, maps, goal, equiv_cost, fallback=None, *, di
     return {**out, "merged": merged}
 
 
-def _plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArrays, has_action, goal,
+def _plan_step(datg: DeviceATG, belief, obs: PlanObservation, last_action: ActionArrays, has_action, goal,
                params: PlannerParams, distances=None) -> PlanResult:
     """`plan_step`'s body (unjitted; `distances` as in `plan_from_maps`)."""
     belief, maps = filter_step(belief, datg, obs.loglik, obs.cluster_valid, last_action, has_action, params.filter)
@@ -314,14 +314,14 @@ def _check_inputs(datg, belief, obs, goal, check_loglik=True):
         raise ValueError(f"goal: expected a node id in [0, {n}), got {goal}")
 
 
-def plan_step(datg: DeviceATG, belief, obs: Observation, last_action: ActionArrays, has_action, goal,
+def plan_step(datg: DeviceATG, belief, obs: PlanObservation, last_action: ActionArrays, has_action, goal,
               params: PlannerParams | None = None) -> PlanResult:
     """One jitted planning step (ICRA'17 §III-D).
 
     Args:
       datg: `DeviceATG` (N nodes, E edges).
       belief: (C, N) p(x_{t−1}) per cluster (`uniform_belief` at t = 0).
-      obs: `Observation` (per-cluster log-likelihoods over bank slots, observed features, robot frames).
+      obs: `PlanObservation` (per-cluster log-likelihoods over bank slots, observed features, robot frames).
       last_action: `ActionArrays` of the executed action a_{t−1} (the graph's action capacity).
       has_action: () bool; False skips the prediction step (t = 0).
       goal: () int32 goal node.
@@ -344,14 +344,14 @@ def _plan_step_aspects_jit(datg, bank, belief, aspects, obs, last_action, has_ac
     return _plan_step(datg, belief, obs.replace(loglik=loglik), last_action, has_action, goal, params)
 
 
-def plan_step_aspects(datg: DeviceATG, bank, belief, aspects, obs: Observation, last_action: ActionArrays,
+def plan_step_aspects(datg: DeviceATG, bank, belief, aspects, obs: PlanObservation, last_action: ActionArrays,
                       has_action, goal, params: PlannerParams | None = None, lik_params=None) -> PlanResult:
     """`plan_step` that first computes obs.loglik = `atgjax.aspects.log_likelihood(aspects, bank, lik_params)`.
 
     Args:
       bank: `AspectBank` holding node i's aspect in slot `datg.node_slot[i]` (`ATG.bank()`).
       aspects: stacked `Aspect` (C, K, ...), one per observed cluster.
-      obs: `Observation` whose `loglik` field is ignored (any (C, S) array).
+      obs: `PlanObservation` whose `loglik` field is ignored (any (C, S) array).
     """
     from atgjax.aspects import LikelihoodParams
 
