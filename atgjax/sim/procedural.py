@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from atgjax.geometry.se3 import quat_to_mat
 from atgjax.sim.shading import PATTERN_CHECKER, Shading
 
 # mjtGeom ids of the primitives the ray caster supports (no planes for parts)
@@ -221,16 +222,6 @@ def object_geom_ids(model) -> np.ndarray:
 
     body = name_id(model, "body", OBJECT_BODY)
     return np.nonzero(np.asarray(model.geom_bodyid) == body)[0].astype(np.int32)
-
-
-def quat_to_mat(quat):
-    """(..., 3, 3) rotation matrices of unit quaternions (..., 4) (w, x, y, z)."""
-    w, x, y, z = (quat[..., i] for i in range(4))
-    return jnp.stack([
-        jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
 
 
 def dress(mjx_model, data, shading: Shading, geom_ids, parts: Parts, light: Light, object_pos, object_rot):
