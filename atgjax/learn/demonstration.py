@@ -27,7 +27,6 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
 from atgjax.geometry.camera import Camera
 from atgjax.perception.observation import Observation
