@@ -1,0 +1,64 @@
+"""The ratchet experiment's 22 settings (000 §IV-B): 16 grid settings + 6 others, as the paper describes them."""
+
+import numpy as np
+import pytest
+
+from atgjax.studies import ratchet_settings as rs
+
+
+def test_paper_settings_match_the_papers_description():
+    s = rs.paper_settings(seed=3)
+    assert len(s) == 22 and [x.index for x in s] == list(range(22))
+    grid = [x for x in s if x.group == "grid"]
+    other = [x for x in s if x.group == "other"]
+    assert len(grid) == 16 and len(other) == 6
+    h = np.array([x.holder_xy_m for x in grid])
+    # a 4 x 4 grid, 1 cm apart: each holder position has its nearest neighbour exactly 1 cm away, 16 distinct
+    d = np.linalg.norm(h[:, None] - h[None], axis=-1) + np.eye(16)
+    np.testing.assert_allclose(d.min(axis=1), 0.01, atol=1e-12)
+    assert len({tuple(np.round(p, 6)) for p in h}) == 16
+    np.testing.assert_allclose(h.mean(axis=0), 0.0, atol=1e-12)  # centred on the demonstrated position
+    np.testing.assert_allclose(np.ptp(h, axis=0), 0.03, atol=1e-12)
+    # the bolt platform moved 5 cm from its demonstrated position, not turned
+    for x in grid:
+        assert np.linalg.norm(x.bolt_xy_m) == pytest.approx(0.05) and x.bolt_yaw_rad == 0.0
+    # the 6 others: platform poses that differ from each other and from the grid's, holder on a grid cell
+    poses = {(round(x.bolt_xy_m[0], 6), round(x.bolt_xy_m[1], 6), round(x.bolt_yaw_rad, 6)) for x in other}
+    assert len(poses) == 6 and all(p[2] != 0.0 for p in poses)
+    cells = {tuple(np.round(p, 6)) for p in h}
+    assert all(tuple(np.round(x.holder_xy_m, 6)) in cells for x in other)
+    assert all(np.linalg.norm(x.bolt_xy_m) <= rs.OTHER_BOLT_RADIUS_M + 1e-12 for x in other)
+    assert all(abs(x.bolt_yaw_rad) <= rs.OTHER_BOLT_YAW_RAD for x in other)
+    # the cell index names the holder's grid position
+    for x in grid:
+        r, c = x.cell
+        assert x.index == 4 * r + c
+
+
+def test_settings_are_seeded():
+    a = rs.settings_array(rs.paper_settings(seed=1))
+    b = rs.settings_array(rs.paper_settings(seed=1))
+    c = rs.settings_array(rs.paper_settings(seed=2))
+    assert a.shape == (22, len(rs.COLUMNS))
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a[:16], c[:16])  # the grid settings do not depend on the seed
+    assert not np.array_equal(a[16:], c[16:])
+
+
+def test_table_i_is_the_papers():
+    assert rs.PAPER_TABLE_I == {"a": (22, 24), "b": (19, 22), "c": (18, 19), "d": (22, 22), "e": (18, 22)}
+    assert rs.PAPER_COMPLETE == (14, 24) and set(rs.SUBTASK_NAMES) == set(rs.SUBTASKS)
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"bolt_shift_m": (0.05,)}, "bolt_shift_m"),
+    ({"grid_side": 0}, "side"),
+    ({"grid_step_m": 0.0}, "step_m"),
+    ({"n_other": -1}, "n_other"),
+    ({"other_bolt_yaw_rad": -0.1}, "other_bolt_yaw_rad"),
+])
+def test_bad_arguments_are_named(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        rs.paper_settings(**kwargs)
+    with pytest.raises(ValueError, match="settings"):
+        rs.settings_array([])
