@@ -62,3 +62,35 @@ def test_bad_arguments_are_named(kwargs, name):
         rs.paper_settings(**kwargs)
     with pytest.raises(ValueError, match="settings"):
         rs.settings_array([])
+
+
+def test_settings_place_holder_and_platform_in_the_worlds():
+    """Each setting's world has the holder (and the ratchet resting in it) moved by its offset and the platform
+    moved and turned, checked against the compiled model's nominal poses with NumPy."""
+    import mujoco
+
+    from atgjax.sim import build_model, make_worlds, name_id
+
+    model = build_model("ratchet_task")
+    settings = [rs.paper_settings(seed=0)[i] for i in (0, 5, 17)]
+    worlds = make_worlds(model, rs.settings_perturbation(settings))
+    holder = int(model.body_mocapid[name_id(model, "body", "tool_holder")])
+    plat = int(model.body_mocapid[name_id(model, "body", "bolt_platform")])
+    adr = int(model.jnt_qposadr[name_id(model, "joint", "ratchet_free")])
+    d0 = mujoco.MjData(model)
+    mujoco.mj_forward(model, d0)
+    for i, st in enumerate(settings):
+        np.testing.assert_allclose(np.asarray(worlds.data.mocap_pos[i, holder]),
+                                   d0.mocap_pos[holder] + [*st.holder_xy_m, 0.0], atol=1e-6)
+        np.testing.assert_allclose(np.asarray(worlds.data.qpos[i, adr:adr + 3]),
+                                   d0.qpos[adr:adr + 3] + [*st.holder_xy_m, 0.0], atol=1e-6)
+        np.testing.assert_allclose(np.asarray(worlds.data.mocap_pos[i, plat]),
+                                   d0.mocap_pos[plat] + [*st.bolt_xy_m, 0.0], atol=1e-6)
+        q = np.asarray(worlds.data.mocap_quat[i, plat])
+        yaw = 2.0 * np.arctan2(q[3], q[0])  # a pure rotation about z (the platform's nominal quat is identity)
+        np.testing.assert_allclose(q[1:3], 0.0, atol=1e-7)
+        assert yaw == pytest.approx(st.bolt_yaw_rad, abs=1e-6)
+    from atgjax.sim import Perturbation
+
+    with pytest.raises(ValueError, match="b_theta"):
+        Perturbation.create(np.zeros((2, 2)), np.zeros(2), np.zeros((2, 2)), b_theta=[0.1])

@@ -41,6 +41,7 @@ class Perturbation:
         rz hinges (radians) from home, applied to qpos and the actuator targets.
       obj_xy: (B, 2) or None: the loose object's offset in the world xy plane, metres (see the module docstring).
       obj_theta: (B,) or None: its rotation about world z through the pivot, radians.
+      b_theta: (B,) or None: the bolt platform's yaw about world z through its origin, radians (after b_xy).
     """
 
     r_xy: jnp.ndarray
@@ -49,15 +50,16 @@ class Perturbation:
     hand_q: jnp.ndarray | None = None
     obj_xy: jnp.ndarray | None = None
     obj_theta: jnp.ndarray | None = None
+    b_theta: jnp.ndarray | None = None
 
     @classmethod
     def zeros(cls, n_worlds: int) -> "Perturbation":
         return cls(jnp.zeros((n_worlds, 2)), jnp.zeros((n_worlds,)), jnp.zeros((n_worlds, 2)))
 
     @classmethod
-    def create(cls, r_xy, r_theta, b_xy, hand_q=None, obj_xy=None, obj_theta=None) -> "Perturbation":
+    def create(cls, r_xy, r_theta, b_xy, hand_q=None, obj_xy=None, obj_theta=None, b_theta=None) -> "Perturbation":
         """Checked constructor (host boundary): r_xy (B, 2), r_theta (B,), b_xy (B, 2), metres / radians; optional
-        hand_q (B, 2, 6), obj_xy (B, 2), obj_theta (B,) (one of the obj pair given = the other zero)."""
+        hand_q (B, 2, 6), obj_xy (B, 2), obj_theta (B,) (one of the obj pair given = the other zero), b_theta (B,)."""
         r_xy = np.asarray(r_xy, np.float32)
         r_theta = np.asarray(r_theta, np.float32)
         b_xy = np.asarray(b_xy, np.float32)
@@ -81,7 +83,12 @@ class Perturbation:
             if obj_theta.shape != (n,):
                 raise ValueError(f"obj_theta: expected shape ({n},), got {obj_theta.shape}")
             obj_xy, obj_theta = jnp.asarray(obj_xy), jnp.asarray(obj_theta)
-        return cls(jnp.asarray(r_xy), jnp.asarray(r_theta), jnp.asarray(b_xy), hand_q, obj_xy, obj_theta)
+        if b_theta is not None:
+            b_theta = np.asarray(b_theta, np.float32)
+            if b_theta.shape != (n,):
+                raise ValueError(f"b_theta: expected shape ({n},), got {b_theta.shape}")
+            b_theta = jnp.asarray(b_theta)
+        return cls(jnp.asarray(r_xy), jnp.asarray(r_theta), jnp.asarray(b_xy), hand_q, obj_xy, obj_theta, b_theta)
 
     @property
     def n_worlds(self) -> int:
@@ -209,8 +216,10 @@ def make_worlds(model, perturbations: Perturbation | None = None, n_worlds: int 
                              "(a free joint not held by an active weld, or the mocap tool_holder)")
     base = mjx.make_data(model)
     base_eq = jnp.asarray(model.eq_data, jnp.float32)
+    if perturbations.b_theta is not None and not bolt:
+        raise ValueError("perturbations: b_theta given, but the model has no mocap body bolt_platform")
     optional = (perturbations.hand_q, perturbations.obj_xy, perturbations.obj_theta,
-                None if pivot is None else jnp.asarray(pivot))
+                None if pivot is None else jnp.asarray(pivot), perturbations.b_theta)
     return _make_worlds_jit(mjx_model, base, base_eq, perturbations.r_xy, perturbations.r_theta, perturbations.b_xy,
                             *optional, eq_id=eq_id, palm_id=palm_id, ratchet_adr=ratchet_adr, mocap_id=mocap_id,
                             hand_qadr=hand_qadr, hand_act=hand_act, obj_adr=obj_adr, obj_mocap=obj_mocap)
@@ -226,18 +235,18 @@ def _turn_about_z(pos, quat, pivot, shift_xy, theta):
 
 @partial(jax.jit, static_argnames=("eq_id", "palm_id", "ratchet_adr", "mocap_id", "hand_qadr", "hand_act", "obj_adr",
                                    "obj_mocap"))
-def _make_worlds_jit(mjx_model, base, base_eq, r_xy, r_theta, b_xy, hand_q, obj_xy, obj_theta, pivot, eq_id, palm_id,
-                     ratchet_adr, mocap_id, hand_qadr, hand_act, obj_adr, obj_mocap):
+def _make_worlds_jit(mjx_model, base, base_eq, r_xy, r_theta, b_xy, hand_q, obj_xy, obj_theta, pivot, b_theta, eq_id,
+                     palm_id, ratchet_adr, mocap_id, hand_qadr, hand_act, obj_adr, obj_mocap):
     """The vmapped world construction of `make_worlds`, jitted at module level with the model as an argument, so
     calls with models of the same layout (e.g. the same scene built twice) reuse one compiled program. The
-    optional parts (hand_q, obj_xy / obj_theta) are None when not given: their code is then not traced."""
+    optional parts (hand_q, obj_xy / obj_theta, b_theta) are None when not given: their code is then not traced."""
     from mujoco import mjx
 
-    def one(r_xy, r_theta, b_xy, hand_q, obj_xy, obj_theta):
+    def one(r_xy, r_theta, b_xy, hand_q, obj_xy, obj_theta, b_theta):
         with jax.numpy_rank_promotion("allow"):  # MJX internals broadcast implicitly
-            return one_impl(r_xy, r_theta, b_xy, hand_q, obj_xy, obj_theta)
+            return one_impl(r_xy, r_theta, b_xy, hand_q, obj_xy, obj_theta, b_theta)
 
-    def one_impl(r_xy, r_theta, b_xy, hand_q, obj_xy, obj_theta):
+    def one_impl(r_xy, r_theta, b_xy, hand_q, obj_xy, obj_theta, b_theta):
         d, eq = base, base_eq
         if hand_q is not None:
             adr, act = jnp.array(hand_qadr), jnp.array(hand_act)  # (2, 6) each
@@ -264,11 +273,14 @@ def _make_worlds_jit(mjx_model, base, base_eq, r_xy, r_theta, b_xy, hand_q, obj_
         if mocap_id >= 0:
             shift = jnp.concatenate([b_xy, jnp.zeros((1,), b_xy.dtype)])
             d = d.replace(mocap_pos=d.mocap_pos.at[mocap_id].add(shift))
+            if b_theta is not None:
+                turn = se3.axis_angle_to_quat(jnp.array([0.0, 0.0, 1.0]), b_theta)
+                d = d.replace(mocap_quat=d.mocap_quat.at[mocap_id].set(se3.quat_mul(turn, d.mocap_quat[mocap_id])))
         # Kinematics + cameras only (cheap to compile); the first physics step computes everything else.
         d = mjx.camlight(mjx_model, mjx.kinematics(mjx_model, d))
         return Worlds(data=d, eq_data=eq)
 
-    return jax.vmap(one)(r_xy, r_theta, b_xy, hand_q, obj_xy, obj_theta)
+    return jax.vmap(one)(r_xy, r_theta, b_xy, hand_q, obj_xy, obj_theta, b_theta)
 
 
 # The ratchet paper's test grid (000 §IV-D, Fig. 11), metres / radians: r_xy the ratchet's in-hand offset,

@@ -124,7 +124,19 @@ def settings_array(settings) -> np.ndarray:
     return np.stack([s.row() for s in settings])
 
 
+def settings_perturbation(settings):
+    """The settings as an `atgjax.sim.Perturbation` of scene "ratchet_task": the holder offset moves the tool
+    holder with the ratchet resting in it (`obj_xy`), the platform offset and yaw are `b_xy` / `b_theta`; no
+    in-hand part (the ratchet starts in the holder)."""
+    from atgjax.sim.worlds import Perturbation
+
+    rows = settings_array(settings).astype(np.float32)
+    n = rows.shape[0]
+    return Perturbation.create(np.zeros((n, 2)), np.zeros(n), rows[:, 2:4], obj_xy=rows[:, 0:2],
+                               obj_theta=np.zeros(n), b_theta=rows[:, 4])
+
+
 __all__ = [
     "COLUMNS", "N_GRID", "N_OTHER", "PAPER_COMPLETE", "PAPER_TABLE_I", "SUBTASKS", "SUBTASK_NAMES", "Setting",
-    "holder_grid", "paper_settings", "settings_array",
+    "holder_grid", "paper_settings", "settings_array", "settings_perturbation",
 ]
