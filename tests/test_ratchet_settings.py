@@ -94,3 +94,23 @@ def test_settings_place_holder_and_platform_in_the_worlds():
 
     with pytest.raises(ValueError, match="b_theta"):
         Perturbation.create(np.zeros((2, 2)), np.zeros(2), np.zeros((2, 2)), b_theta=[0.1])
+
+
+def test_fig10_plot_writes_a_png(tmp_path):
+    from atgjax.studies.ratchet_plots import plot_initial_poses
+
+    def pose(dx, yaw):
+        return {"holder_xy": (0.5 + dx, -0.2), "bolt_xy": (0.62, -0.05 + dx), "bolt_yaw": yaw,
+                "ratchet_xy": (0.5 + dx, -0.2)}
+
+    tested = [pose(0.01 * i, 0.1 * i) for i in range(4)]
+    ok = np.array([True, True, False, True])
+    path = plot_initial_poses(tested, [pose(0.0, 0.0)], {"a": np.array([True, False, True, True]), "b": ok,
+                                                         "e": np.array([True, True, False, False])},
+                              tmp_path / "fig10.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
+    with pytest.raises(ValueError, match="success"):
+        plot_initial_poses(tested, [], {"a": ok[:2], "b": ok, "e": ok}, tmp_path / "x.png")
+    with pytest.raises(ValueError, match="bolt_xy"):
+        plot_initial_poses([{"holder_xy": (0, 0), "ratchet_xy": (0, 0)}], [], {"a": ok[:1], "b": ok[:1],
+                                                                              "e": ok[:1]}, tmp_path / "y.png")
