@@ -48,13 +48,14 @@ def vv_multigraph(seed, n=26, m=60, n_equiv=3, n_vv=4):
 
 
 def usable_mask(g, observed):
-    """Plain restatement of the a_VV rule: usable iff not a_VV, or both sources of its pair observed."""
+    """Plain restatement of the a_VV rule: usable iff not a_VV, or paired and not (its source observed while its
+    partner's source is not): the edge about to run needs both objects seen, a later one is planned through."""
     out = []
     for e in g.edges:
         if e.kind != KIND_VV:
             out.append(True)
         else:
-            out.append(e.pair >= 0 and e.src in observed and g.edges[e.pair].src in observed)
+            out.append(e.pair >= 0 and (e.src not in observed or g.edges[e.pair].src in observed))
     return out
 
 

@@ -224,6 +224,26 @@ def test_visual_visual_needs_tool_and_target_observed():
     assert G.shortest_path(g, tool, inter, observed=[tool, target]) == [e_tool]
 
 
+def test_a_later_visual_visual_is_planned_through():
+    """The ratchet task's shape: start --a_RP--> tool --a_VV(tool, target)--> goal. From `start` (the tool aspect not
+    observed yet) the path runs through the a_VV; once the tool aspect is observed the a_VV needs its target too."""
+    g = G.ATG()
+    start, tool, target, goal, other = (g.add_node(cluster_id=c) for c in (0, 0, 1, 0, 2))
+    e_rp = g.add_edge(start, tool, rp(0.1))
+    vv = VisualVisual.create(tool_ids=[[5, 1, -1]], target_ids=[[[7, -1, -1]]], offset=[[0, 0, 0.05]])
+    e_tool, _ = g.add_visual_visual(tool, target, goal, vv)
+    assert G.shortest_path(g, start, goal, observed=[start]) == [e_rp, e_tool]
+    assert G.shortest_path(g, start, goal, observed=[start, target]) == [e_rp, e_tool]
+    assert G.shortest_path(g, tool, goal, observed=[tool]) is None  # about to run: the target is not seen
+    assert G.shortest_path(g, tool, goal, observed=[tool, target]) == [e_tool]
+    datg = g.freeze()
+    belief = G.uniform_belief(datg, 2)
+    r = G.plan_step(datg, belief, _obs(_onehot_loglik([start, other], 5)), as_arrays(rp(0.0)), False, goal)
+    assert int(r.edge_id) == e_rp and np.isfinite(float(r.cost))
+    r = G.plan_step(datg, belief, _obs(_onehot_loglik([tool, other], 5)), as_arrays(rp(0.0)), False, goal)
+    assert int(r.edge_id) == -1 and np.isinf(float(r.cost))
+
+
 def test_jit_equals_eager_and_no_recompiles():
     g = random_multigraph(4, n=8, m=16, n_equiv=1)
     datg = g.freeze(24, 64, equiv_capacity=4)

@@ -130,7 +130,8 @@ class ATG:
                           cost: float = 1.0) -> tuple[int, int]:
         """Add an a_VV as its two edges tool → interaction and target → interaction (ICRA'17 §III-B2).
 
-        The planner takes either edge only when both the tool and the target aspects are observed.
+        The planner executes either edge only when both the tool and the target aspects are observed (and plans
+        through them while their source is not observed yet: `atgjax.graph.planner.usable_edges`).
         Returns (tool_edge_id, target_edge_id).
         """
         tool, target = self._check_node("tool", tool), self._check_node("target", target)

@@ -182,14 +182,31 @@ def distances_to_goal(datg: DeviceATG, goal, edge_usable=None, equiv_cost=1e-3, 
 
 
 def usable_edges(datg: DeviceATG, observed) -> jnp.ndarray:
-    """(E,) bool: valid edges, a_VV edges only where both their tool and target source nodes are observed.
+    """(E,) bool: valid edges, an a_VV edge blocked while its source node is observed and its partner's is not.
+
+    An a_VV is two paired edges, tool → interaction and target → interaction (`ATG.add_visual_visual`). The edge
+    about to be executed starts at an observed node and needs the other object's aspect observed too (both
+    feature sets are what the action servoes on, 000 §III-A5). An a_VV whose source is not observed lies further
+    along a path (e.g. the put-back a_VV of the ratchet task, planned from the ratchet still in its holder): it
+    is planned through, and checked when the agent gets there. (`vv_edge_usable` is the host form.)
 
     Args: observed: (N,) bool nodes that are currently the MAP aspect of some cluster.
     """
     pair = jnp.clip(datg.edge_pair, 0, datg.edge_capacity - 1)
     partner_src = datg.edge_src[pair]
-    vv_ok = observed[datg.edge_src] & observed[partner_src] & (datg.edge_pair >= 0)
+    vv_ok = (~observed[datg.edge_src] | observed[partner_src]) & (datg.edge_pair >= 0)
     return datg.edge_valid & ((datg.edge_kind != KIND_VV) | vv_ok)
+
+
+def vv_edge_usable(atg, edge_id: int, observed) -> bool:
+    """Host form of `usable_edges` for one edge of an `ATG`: True for a non-a_VV edge or `observed` None; an
+    a_VV edge is blocked while its source is in `observed` and its partner's source is not."""
+    e = atg.edges[int(edge_id)]
+    if e.kind != KIND_VV or observed is None:
+        return True
+    if e.pair < 0:
+        return False
+    return e.src not in observed or atg.edges[e.pair].src in observed
 
 
 def next_edge(datg: DeviceATG, dist, start, edge_usable, equiv_cost):
@@ -223,7 +240,8 @@ def _distances(datg: DeviceATG, goal, usable, equiv_cost, ctab):
 def plan_from_maps(datg: DeviceATG, maps, goal, equiv_cost, fallback=None, *, distances=None):
     """The planner's decision for given MAP nodes: the first action edge of the shortest path to `goal`.
 
-    An a_VV edge is usable only while both its tool and target aspects are MAP nodes (`usable_edges`). The
+    An a_VV edge starting at a MAP node is usable only while its partner's source is a MAP node too
+    (`usable_edges`). The
     cluster whose MAP node is nearest the goal acts. When no MAP node reaches the goal and `fallback` is given,
     each MAP node is replaced by its fallback node (the merge of similar nodes, 000 §III-D: plan from the most
     similar node that has a path; `atgjax.agent.task.fallback_nodes` builds the table on the host).
@@ -366,7 +384,7 @@ def shortest_path(atg, src: int, dst: int, *, equiv_cost: float = 1e-3, observed
     """Host helper: the action edge ids of a shortest path src → dst on an `ATG` (Dijkstra, plain Python).
 
     Equivalence links are traversed at `equiv_cost` and do not appear in the list (consecutive edges then
-    join equivalent nodes). a_VV edges are used only if `observed` is None or holds both their source nodes.
+    join equivalent nodes). a_VV edges follow `vv_edge_usable` (`observed` None: every edge usable).
 
     Returns:
       [] when src == dst, None when dst is unreachable.
@@ -378,10 +396,8 @@ def shortest_path(atg, src: int, dst: int, *, equiv_cost: float = 1e-3, observed
     observed = None if observed is None else set(int(i) for i in observed)
     adj: list[list[tuple[float, int, int]]] = [[] for _ in range(n)]
     for i, e in enumerate(atg.edges):
-        if e.kind == KIND_VV and observed is not None:
-            partner = atg.edges[e.pair].src if e.pair >= 0 else -1
-            if e.src not in observed or partner not in observed:
-                continue
+        if not vv_edge_usable(atg, i, observed):
+            continue
         adj[e.src].append((e.cost, e.dst, i))
     for a, b in atg.equivalences:
         adj[a].append((equiv_cost, b, -1))

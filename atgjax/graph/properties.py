@@ -17,17 +17,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from atgjax.actions.types import KIND_VV
 from atgjax.graph.atg import ATG
+from atgjax.graph.planner import vv_edge_usable
 
 
 def reachable_from(atg: ATG, src: int, *, use_equivalences: bool = True, observed=None) -> set[int]:
-    """Nodes reachable from `src` along action edges (and equivalence links). a_VV edges count only if
-    `observed` is None or contains both their source nodes."""
+    """Nodes reachable from `src` along action edges (and equivalence links). a_VV edges follow the planner's
+    rule (`atgjax.graph.planner.vv_edge_usable`; `observed` None: every edge)."""
     adj: list[list[int]] = [[] for _ in range(atg.num_nodes)]
     obs = None if observed is None else set(observed)
-    for e in atg.edges:
-        if e.kind == KIND_VV and obs is not None and (e.src not in obs or atg.edges[e.pair].src not in obs):
+    for i, e in enumerate(atg.edges):
+        if not vv_edge_usable(atg, i, obs):
             continue
         adj[e.src].append(e.dst)
     if use_equivalences:
