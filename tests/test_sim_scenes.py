@@ -90,6 +90,54 @@ def test_hand_and_handle_dimensions_match_documentation(name):
         assert DIMENSIONS["drill_handle_width"] < DIMENSIONS["finger_opening"]
 
 
+def test_ratchet_task_dimensions_match_documentation():
+    model = sim.build_model("ratchet_task")
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    # the socket and bolt are the socket study's (same ring, same 1.0 mm clearance)
+    study = sim.build_model("socket_placement")
+    for name in ["bolt"] + [f"socket_ring{k}" for k in range(6)] + ["socket_cap"]:
+        np.testing.assert_allclose(model.geom(name).size, study.geom(name).size, atol=1e-12)
+        np.testing.assert_allclose(model.geom(name).pos, study.geom(name).pos, atol=1e-12)
+    # tool holder: base, posts, the slot between them, the ratchet resting in it
+    holder = model.body("tool_holder").id
+    np.testing.assert_allclose(model.geom("holder_base").size, DIMENSIONS["holder_base_half_size"], atol=1e-12)
+    post = model.geom("holder_post_l")
+    np.testing.assert_allclose(post.size, DIMENSIONS["holder_post_half_size"], atol=1e-12)
+    assert math.isclose(post.pos[2] + post.size[2], DIMENSIONS["holder_post_top_z"], abs_tol=1e-12)
+    for name in ("holder_post_l", "holder_post_r"):
+        g = model.geom(name)
+        assert math.isclose(abs(g.pos[1]) - g.size[1], DIMENSIONS["holder_slot_half_width"], abs_tol=1e-12)
+    base = model.geom("holder_base")
+    handle = model.geom("ratchet_handle")
+    rest = base.pos[2] + base.size[2] + handle.size[2]  # handle flat on the base
+    assert math.isclose(rest, DIMENSIONS["ratchet_rest_z_in_holder"], abs_tol=1e-12)
+    np.testing.assert_allclose(data.xpos[model.body("ratchet").id] - data.xpos[holder],
+                               [0.0, 0.0, DIMENSIONS["ratchet_rest_z_in_holder"]], atol=1e-12)  # the XML's start pose
+    np.testing.assert_allclose(handle.pos, DIMENSIONS["ratchet_handle_center_in_ratchet"], atol=1e-12)
+    assert 2 * DIMENSIONS["holder_slot_half_width"] > DIMENSIONS["handle_width"]  # the handle fits the slot
+    # the plate's collision box is the visible plate
+    np.testing.assert_allclose(model.geom("plate_collide").size, model.geom("bolt_plate").size, atol=1e-12)
+    np.testing.assert_allclose(model.geom("plate_collide").pos, model.geom("bolt_plate").pos, atol=1e-12)
+    # the nut's lugs: on the ring's circle around the bolt axis, standing on the plate top, sliding their travel
+    axis = data.site_xpos[model.site("bolt_base").id]
+    for k in range(6):
+        lug = model.geom(f"bolt_lug{k}")
+        assert math.isclose(lug.size[0], DIMENSIONS["nut_lug_radius"], abs_tol=1e-12)
+        centre = data.geom_xpos[lug.id]
+        # (positions written to 1 um in the XML)
+        assert math.isclose(np.linalg.norm(centre[:2] - axis[:2]), DIMENSIONS["nut_lug_circle_radius"], abs_tol=2e-6)
+        top = centre[2] + lug.size[1] + lug.size[0]  # vertical capsule: half-length + radius above its centre
+        assert math.isclose(top - DIMENSIONS["plate_top_z"], DIMENSIONS["nut_lug_height"], abs_tol=1e-9)
+        assert math.isclose(centre[2] - lug.size[1] - lug.size[0], DIMENSIONS["plate_top_z"], abs_tol=1e-9)
+        slide = model.joint(f"bolt_lug{k}_slide")
+        np.testing.assert_allclose(slide.range, [-DIMENSIONS["nut_lug_travel"], 0.0], atol=1e-12)
+        # travel along the axis tilted 15 deg from vertical: fully down, the lug top is 1.4 mm (its radius + 1 mm)
+        # below the plate top, so a ring capsule resting on the plate clears it
+        down = DIMENSIONS["nut_lug_travel"] * slide.axis[2]
+        assert math.isclose(DIMENSIONS["nut_lug_height"] - down, -(DIMENSIONS["nut_lug_radius"] + 1e-3), abs_tol=2e-5)
+
+
 def test_make_worlds_weld_pose_and_bolt_offset():
     model = sim.build_model("socket_placement")
     pert = sim.Perturbation.create([[0.02, 0.0], [0.0, -0.02]], [0.2, -0.1], [[0.03, 0.0], [0.0, -0.03]])

@@ -5,8 +5,13 @@ renderer, robot frames + wrist force, and ground truth. Controllers live in `atg
     worlds = make_worlds(model, paper_grid(), mjx_model=mjx_model)
     worlds, cstate, traj = rollout(mjx_model, worlds, n_steps, controller=c, controller_state=s, control_every=10)
     out = render_batch(mjx_model, worlds.data, HEAD_CAMERA, 227, 227, shading)
+
+The ratchet task's bolt angle and subtask predicates (grasped, mated, tightened, removed, replaced) are in
+`atgjax.sim.ratchet` (`subtask_status(model, data)`).
 """
 
+from atgjax.sim import ratchet
+from atgjax.sim.ratchet import bolt_angle, subtask_status
 from atgjax.sim.render import RenderOutput, camera_intrinsics, camera_pose, render, render_batch, render_reference
 from atgjax.sim.shading import Shading, shading_from_model
 from atgjax.sim.rollout import Trajectory, rollout, step
@@ -43,6 +48,7 @@ __all__ = [
     "Shading",
     "Trajectory",
     "Worlds",
+    "bolt_angle",
     "bolt_position",
     "build_model",
     "camera_intrinsics",
@@ -53,6 +59,7 @@ __all__ = [
     "make_worlds",
     "name_id",
     "paper_grid",
+    "ratchet",
     "render",
     "render_batch",
     "render_reference",
@@ -64,6 +71,7 @@ __all__ = [
     "socket_head_geom_ids",
     "socket_position",
     "step",
+    "subtask_status",
     "to_mujoco_data",
     "wrist_force_body",
 ]

@@ -23,6 +23,16 @@ whose axes lie on a circle of radius 11.5 mm, so the inner radius is 7.0 mm; the
 radius 6.0 mm, so the radial clearance of the seated socket over the bolt is 1.0 mm. The bolt top is 20 mm
 above the plate; the socket is 25.5 mm deep (ring bottom to cap), so a seated socket rests on the plate with
 its tip (site `socket_tip`) at the plate top, on the bolt axis.
+
+Ratchet task (ratchet_task): the tool holder (mocap `tool_holder`) is a base of 8 x 6 x 4.5 cm with two posts whose
+inner faces are 32 mm apart (the 24 mm handle lies between them on the base, its grip point 52 mm above the holder
+origin). The bolt platform's plate collides (invisible box, touched only by the socket's ring) and carries a nut that
+turns on the hinge `bolt_turn` about the bolt axis, driven through six spring-loaded lugs (capsules of radius 0.4 mm,
+8 mm tall, on the ring's 11.5 mm circle, sliding 9.7 mm along axes tilted 15 deg): a ratchet, see
+`atgjax.sim.ratchet`. The engagement is by contact (no socket-nut equality switched on and off by the step loop),
+so every `mj_step` / `mjx.step` tightens and a socket pulled off the bolt stops turning it. Contact bits: the ring
+capsules have contype 1 | 4; the plate box and the lugs conaffinity 4 only, so nothing else (handle, cap sphere,
+fingers) is tested against them.
 """
 
 from __future__ import annotations
@@ -59,6 +69,17 @@ DIMENSIONS = {
     "drill_handle_width": 0.034,  # drill handle's larger horizontal extent (its x: 2 x 17 mm; y is 30 mm)
     "palm_half_size": (0.045, 0.035, 0.010),
     "reach_radius": REACH_RADIUS_M,
+    # ratchet_task: tool holder (holder frame = the mocap body's, z up), the ratchet resting in it, the nut's lugs
+    "holder_base_half_size": (0.04, 0.03, 0.0225),
+    "holder_post_half_size": (0.03, 0.005, 0.015),
+    "holder_post_top_z": 0.075,  # posts' top above the holder origin
+    "holder_slot_half_width": 0.016,  # half the gap between the posts' inner faces (posts at y = +-21 mm, 5 mm thick)
+    "ratchet_handle_center_in_ratchet": (0.03, 0.0, 0.0),  # handle box centre in the ratchet (grip point) frame
+    "ratchet_rest_z_in_holder": 0.052,  # grip point above the holder origin, handle flat on the base (45 + 7 mm)
+    "nut_lug_circle_radius": 0.0115,  # lug axes on the socket ring's circle, around the bolt axis
+    "nut_lug_radius": 0.0004,
+    "nut_lug_height": 0.008,  # lug top above the plate top (at its upper limit)
+    "nut_lug_travel": 0.00973,  # slide range along the tilted axis: (8 + 0.4 + 1 mm) / cos 15 deg
 }
 
 # Nominal poses in the XML (world frame, metres).
