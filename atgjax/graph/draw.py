@@ -92,7 +92,9 @@ def draw_atg(atg: ATG, path: str | os.PathLike | None = None, *, title: str | No
         ax.annotate("", xy=(x1, y1), xytext=(x0, y0),
                     arrowprops=dict(arrowstyle="-|>", color=colour, lw=2.0 if i in he else 1.2, shrinkA=22, shrinkB=22,
                                     connectionstyle=f"arc3,rad={rad}", linestyle="--" if e.kind == KIND_VV else "-"))
-        ax.text((x0 + x1) / 2, (y0 + y1) / 2 + 0.08 + 0.1 * k, edge_label(e), fontsize=7, ha="center", color=colour)
+        # above the thumbnails (drawn later), on a light box so that a label crossing one stays readable
+        ax.text((x0 + x1) / 2, (y0 + y1) / 2 + 0.08 + 0.1 * k, edge_label(e), fontsize=7, ha="center", color=colour,
+                zorder=6, bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.75))
     for a, b in atg.equivalences:
         (x0, y0), (x1, y1) = pos[a], pos[b]
         ax.plot([x0, x1], [y0, y1], ls=":", color="grey", lw=1.0)

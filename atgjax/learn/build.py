@@ -27,7 +27,7 @@ from atgjax.graph.identity import describe_weights, weights_conflicts, weights_r
 from atgjax.learn import select
 from atgjax.learn.demonstration import Demonstration, Observation
 from atgjax.learn.distill import check_demonstrations, learn_step
-from atgjax.learn.identify import identify_step, most_similar_cluster
+from atgjax.learn.identify import RP_RULES, identify_step, rp_destination
 
 CONSISTENCY_WEIGHTS = {"visual": 1.0, "proprio": 1.0, "force": 0.001}  # 000 §III-C1
 
@@ -173,19 +173,18 @@ class BuildResult:
     n_demos: int
 
 
-def _step_clusters(demo: Demonstration) -> list[dict]:
+def _step_clusters(demo: Demonstration, rp_rule: str = "similarity") -> list[dict]:
     """Per step, the clusters it connects in one demonstration, with a_RP chained to the last connected node."""
     out, last = [], None  # last = (keyframe, cluster) of the last connected destination
     for t, step in enumerate(demo.steps):
-        nodes = identify_step(demo, t)
+        nodes = identify_step(demo, t, rp_rule)
         roles = {"src": (t, nodes.src), "dst": (t + 1, nodes.dst)}
         if step.kind == "VV":
             roles["target"] = (t, nodes.target)
         if step.kind == "RP" and last is not None and last[0] == t:
             b = demo.keyframe(t)
             roles["src"] = last
-            roles["dst"] = (t + 1, most_similar_cluster(demo.keyframe(t + 1), b.feature_ids[last[1]],
-                                                        b.feature_valid[last[1]]))
+            roles["dst"] = (t + 1, rp_destination(b, demo.keyframe(t + 1), last[1], nodes.hand_index, rp_rule))
         last = roles["dst"]
         out.append(roles)
     return out
@@ -213,7 +212,8 @@ def _weights_identity(demos, weights) -> dict | None:
 
 
 def build_atg(demos, *, atg_id: int = 0, background_atg_id: int | None = None, name: str | None = None,
-              n_features: int | None = None, learn_kwargs: dict | None = None, weights=None) -> BuildResult:
+              n_features: int | None = None, learn_kwargs: dict | None = None, weights=None,
+              rp_rule: str = "similarity") -> BuildResult:
     """Build an ATG from one demonstration (000 §III-B2) or a distilled ATG from several (§III-C).
 
     Args:
@@ -225,6 +225,8 @@ def build_atg(demos, *, atg_id: int = 0, background_atg_id: int | None = None, n
         dict of `atgjax.vision.resolve_weights`, or its sha256 string), recorded as metadata["weights"] so
         `atgjax.graph.save_atg` keeps it and `load_atg(..., expected_weights=...)` can check it. None: taken
         from the demonstrations' meta["weights"] when they record one with a sha256, else not recorded.
+      rp_rule: how an a_RP's destination cluster is identified (`atgjax.learn.identify.RP_RULES`): "similarity"
+        (the paper's: visual similarity to the last connected node) or "hand" (proximity to the active hand).
 
     Returns:
       `BuildResult`. Deterministic: the same demonstrations give the same ATG.
@@ -235,11 +237,13 @@ def build_atg(demos, *, atg_id: int = 0, background_atg_id: int | None = None, n
         demonstration recorded; demonstrations recorded with different weights.
     """
     demos = check_demonstrations(demos)
+    if rp_rule not in RP_RULES:
+        raise ValueError(f"rp_rule: expected one of {RP_RULES}, got {rp_rule!r}")
     identity = _weights_identity(demos, weights)
     learn_kwargs = learn_kwargs or {}
     bg_id = atg_id + 1 if background_atg_id is None else int(background_atg_id)
     ref = demos[0]
-    per_demo = [_step_clusters(d) for d in demos]
+    per_demo = [_step_clusters(d, rp_rule) for d in demos]
     actions, selections = [], []
     for t in range(len(ref.steps)):
         a, s = learn_step(demos, t, **learn_kwargs.get(t, {}))

@@ -25,13 +25,14 @@ import numpy as np
 
 from atgjax.learn.demonstration import Demonstration
 from atgjax.learn.recorder import Recorder
-from atgjax.learn.tasks import TaskSpec, task_spec, variations
+from atgjax.learn.tasks import RATCHET_SUBTASKS, TaskSpec, task_spec, variations
 
 TASK_STEPS = {
     # task name -> the step kinds (with labels) its demonstrations contain, in order
     "socket_on_bolt": (("VV", "place socket on bolt"),),
     "grasp_ratchet": tuple((s.kind, s.label) for s in task_spec("grasp_ratchet").steps),
     "grasp_drill": tuple((s.kind, s.label) for s in task_spec("grasp_drill").steps),
+    **{t: tuple((s.kind, s.label) for s in task_spec(t).steps) for t in RATCHET_SUBTASKS[1:]},
 }
 
 # Geometry the scripts use (metres; see atgjax.sim.scenes.DIMENSIONS and the scene XMLs).
@@ -114,18 +115,25 @@ class DemoSim:
       move_steps, settle_steps, start_settle_steps: physics steps per motion / hold / initial settling.
       cluster_distance_m: Euclidean cluster tolerance (default the task's).
       seed: RANSAC key seed.
+      features: "cnn" (hierarchical CNN features) or "oracle" (the diagnostic ground-truth features of
+        `spec.oracle_points`, one cluster per body; max_clusters becomes their count).
     """
 
     def __init__(self, spec: TaskSpec, *, cnn_params=None, width: int = 67, height: int = 67,
                  arch: str = "caffenet", n_per_layer=(3, 3, 3), ransac_iters: int = 64, dilate_px: int = 2,
                  min_cluster_px: int = 15, move_steps: int = 60, settle_steps: int = 40,
-                 start_settle_steps: int = 200, cluster_distance_m: float | None = None, seed: int = 0):
+                 start_settle_steps: int = 200, cluster_distance_m: float | None = None, seed: int = 0,
+                 features: str = "cnn"):
         import mujoco
         from mujoco import mjx
 
         from atgjax.sim.grasp import build_model_with_weld
         from atgjax.sim.scenes import build_model, name_id
-        from atgjax.perception import PerceptionConfig, perception_params
+        from atgjax.perception import ORACLE_POINTS, PerceptionConfig, perception_params
+
+        if features not in ("cnn", "oracle"):
+            raise ValueError(f"features: expected 'cnn' or 'oracle', got {features!r}")
+        oracle_points = ORACLE_POINTS if spec.oracle_points is None else spec.oracle_points
 
         self.spec = spec
         if spec.scene == "drill":
@@ -140,12 +148,13 @@ class DemoSim:
             from atgjax.vision import resolve_weights
 
             cnn_params, self.weights_identity = resolve_weights(None, arch, include_fc=False)
+        max_clusters = len(oracle_points) if features == "oracle" else spec.max_clusters
         self.pcfg = PerceptionConfig(camera=spec.camera, width=int(width), height=int(height),
-                                     n_per_layer=tuple(n_per_layer), arch=arch, max_clusters=spec.max_clusters,
+                                     n_per_layer=tuple(n_per_layer), arch=arch, max_clusters=max_clusters,
                                      cluster_distance_m=float(spec.cluster_distance_m if cluster_distance_m is None
                                                               else cluster_distance_m), ransac_iters=int(ransac_iters),
-                                     dilate_px=int(dilate_px), min_cluster_px=int(min_cluster_px))
-        self.pparams = perception_params(self.model, cnn_params)
+                                     dilate_px=int(dilate_px), min_cluster_px=int(min_cluster_px), features=features)
+        self.pparams = perception_params(self.model, cnn_params, oracle_points)
         self.move_steps, self.settle_steps, self.start_settle_steps = move_steps, settle_steps, start_settle_steps
         self.key = jax.random.PRNGKey(seed)
         self._name_id = functools.partial(name_id, self.model)
@@ -197,7 +206,8 @@ class DemoSim:
         self.data.ctrl[:] = ctrl
         mujoco.mj_forward(self.model, self.data)
 
-    def move(self, side: str, palm_pos=None, rot_xyz=None, fingers=None, move_steps: int | None = None):
+    def move(self, side: str, palm_pos=None, rot_xyz=None, fingers=None, move_steps: int | None = None,
+             settle_steps: int | None = None):
         """Drive a hand to new targets (None keeps each): linear interpolation, then hold (`settle_steps`)."""
         start = np.array(self.data.ctrl)
         goal = self._targets(side, palm_pos, rot_xyz, fingers)
@@ -205,7 +215,58 @@ class DemoSim:
         for i in range(1, n + 1):
             self.data.ctrl[:] = start + (goal - start) * (i / n)
             self.step(1)
-        self.step(self.settle_steps)
+        self.step(self.settle_steps if settle_steps is None else int(settle_steps))
+
+    def hand_target(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """The hand's current actuator targets: palm-body position (3,) world metres and hinge angles (3,) rad.
+
+        The palm sags below its target under a held tool's weight (position actuators), so a teleoperator who
+        corrects a measured error adds it to the target, not to the measured pose."""
+        from atgjax.sim.scenes import ARM_JOINTS, hand_joint_names
+
+        joints = hand_joint_names(side)[ARM_JOINTS]
+        ctrl = np.array([self.data.ctrl[self._name_id("actuator", j)] for j in joints], np.float64)
+        home = np.array(self.model.body_pos[self._name_id("body", f"{side}_hand")], np.float64)
+        return ctrl[:3] + home, ctrl[3:]
+
+    def move_arc(self, side: str, axis_xy, angle_rad: float, n_segments: int = 8, move_steps: int | None = None):
+        """Turn the hand about the vertical axis through `axis_xy` (world, metres) by `angle_rad` (positive =
+        counter-clockwise seen from above): the palm's target moves on the circle about the axis while its yaw
+        hinge turns by the same angle, in `n_segments` chords (a tool held rigidly turns about that axis).
+
+        Assumes the palm's rotation is a yaw (hinges rx = ry = 0), so yawing the palm is turning about world z."""
+        if n_segments < 1:
+            raise ValueError(f"n_segments: expected >= 1, got {n_segments}")
+        pos0, rot0 = self.hand_target(side)
+        axis = np.asarray(axis_xy, np.float64)[:2]
+        rel = pos0[:2] - axis
+        steps = max(1, (self.move_steps if move_steps is None else int(move_steps)) // n_segments)
+        for i in range(1, n_segments + 1):
+            a = float(angle_rad) * i / n_segments
+            c, s = np.cos(a), np.sin(a)
+            xy = axis + np.array([c * rel[0] - s * rel[1], s * rel[0] + c * rel[1]])
+            self.move(side, np.r_[xy, pos0[2]], rot0 + np.array([0.0, 0.0, a]), move_steps=steps,
+                      settle_steps=self.settle_steps if i == n_segments else 0)
+
+    def palm_pose_for(self, side: str, body: str, body_pos, body_rot) -> tuple[np.ndarray, np.ndarray]:
+        """Palm-body target (position (3,), hinge angles (3,)) that brings a body held in the hand to the world pose
+        (body_pos (3,), body_rot (3, 3)), keeping its current pose in the hand (ground truth: demonstrator only).
+
+        The palm's current sag below its position target (the held weight) is added back, so the palm itself
+        ends where the body needs it."""
+        p_palm, r_palm = self.body_pose(f"{side}_palm")
+        p_obj, r_obj = self.body_pose(body)
+        rel_pos, rel_rot = r_palm.T @ (p_obj - p_palm), r_palm.T @ r_obj
+        r_goal = np.asarray(body_rot, np.float64) @ rel_rot.T
+        sag = self.hand_target(side)[0] - p_palm
+        return np.asarray(body_pos, np.float64) - r_goal @ rel_pos + sag, euler_xyz(r_goal)
+
+    def release(self, side: str, weld: str, fingers: float = FINGERS_OPEN):
+        """Let go: deactivate the grasp weld, open the fingers (then hold `settle_steps`)."""
+        from atgjax.sim.grasp import deactivate_weld
+
+        deactivate_weld(self.model, self.data, weld)
+        self.move(side, fingers=fingers)
 
     def body_pose(self, body: str) -> tuple[np.ndarray, np.ndarray]:
         """Ground truth (demonstrator only): world position (3,) and rotation (3, 3) of a body."""
@@ -237,12 +298,13 @@ def _step_kwargs(step) -> dict:
             "search_sigma_m": step.search_sigma_m, "label": step.label}
 
 
-def _demonstrate(sim: DemoSim, script, var: dict, index: int, seed: int):
-    """Run one scripted demonstration: `script` yields (holding, truth) at each keyframe it marks."""
+def _demonstrate(sim: DemoSim, script, var: dict, index: int, seed: int, spec: TaskSpec | None = None):
+    """Run one scripted demonstration: `script` yields (holding, truth) at each keyframe it marks (the steps and
+    the task name are `spec`'s, default the sim's)."""
     from atgjax.sim.render import camera_intrinsics
     from atgjax.sim.sensors import ROBOT_FRAMES
 
-    spec = sim.spec
+    spec = sim.spec if spec is None else spec
     views, truth, state = [], [], {}
 
     def observe_now():
@@ -259,6 +321,8 @@ def _demonstrate(sim: DemoSim, script, var: dict, index: int, seed: int):
     if sim.weights_identity is not None:
         meta["weights"] = {k: sim.weights_identity[k] for k in ("arch", "source", "sha256", "trained")
                            if k in sim.weights_identity}
+    if sim.pcfg.features != "cnn":
+        meta["perception"]["features"] = sim.pcfg.features
     rec = Recorder(spec.name, ROBOT_FRAMES, observe_now, camera=camera, meta=meta)
     for t, (holding, gt) in enumerate(script(sim, var)):
         state["holding"] = holding
@@ -266,6 +330,8 @@ def _demonstrate(sim: DemoSim, script, var: dict, index: int, seed: int):
         if t == 0:
             rec.keyframe()
         else:
+            if t > len(spec.steps):
+                raise ValueError(f"script: marked more than the {len(spec.steps) + 1} keyframes of task {spec.name!r}")
             step = spec.steps[t - 1]
             rec.keyframe(step.kind, **_step_kwargs(step))
     rec.meta["truth"] = truth  # ground truth for evaluation only (the learner never reads meta)
@@ -282,6 +348,10 @@ def _ratchet_script(sim: DemoSim, var: dict):
     holder_mocap = int(m.body_mocapid[sim._name_id("body", "tool_holder")])
     holder = np.array(m.body_pos[sim._name_id("body", "tool_holder")]) + np.r_[var["holder_xy"], 0.0]
     d.mocap_pos[holder_mocap] = holder
+    bolt_platform = np.array(BOLT_PLATFORM_HOME_M["ratchet_task"], np.float64)
+    if "bolt_xy" in var:  # the later subtasks' demonstrations also move the bolt platform (mocap)
+        bolt_platform = bolt_platform + np.r_[var["bolt_xy"], 0.0]
+        d.mocap_pos[int(m.body_mocapid[sim._name_id("body", "bolt_platform")])] = bolt_platform
     adr = int(m.jnt_qposadr[sim._name_id("joint", "ratchet_free")])
     d.qpos[adr:adr + 3] = holder + np.array([var["slide"], var["lateral"], RATCHET_IN_HOLDER_Z_M])
     d.qpos[adr + 3:adr + 7] = _yaw_quat(float(var["yaw"]))
@@ -291,7 +361,7 @@ def _ratchet_script(sim: DemoSim, var: dict):
     def truth():
         p, r = sim.body_pose("ratchet")
         return {"ratchet_pos": p.tolist(), "ratchet_yaw": float(np.arctan2(r[1, 0], r[0, 0])),
-                "holder_pos": holder.tolist(), "bolt_platform_pos": list(BOLT_PLATFORM_HOME_M["ratchet_task"]),
+                "holder_pos": holder.tolist(), "bolt_platform_pos": bolt_platform.tolist(),
                 "palm_pos": sim.body_pose("right_palm")[0].tolist()}
 
     yield False, truth()
@@ -378,18 +448,47 @@ def record_task(task: str, seed: int, n_demos: int, *, sim: DemoSim | None = Non
       ValueError: unknown task, n_demos < 1, or a keyframe where perception found no cluster.
     """
     spec = task_spec(task)
+    if task not in SCRIPTS:
+        raise ValueError(f"task: {task!r} has no scripted demonstrator here (the ratchet task's later subtasks are "
+                         f"scripted in atgjax.studies.ratchet_demos.record_subtask); expected one of {tuple(SCRIPTS)}")
     n_demos = int(n_demos)
     var = variations(task, seed, n_demos, **(variation_kwargs or {}))
     if sim is None:
         sim = DemoSim(spec, seed=seed, **sim_kwargs)
     elif sim.spec.name != task:
         raise ValueError(f"sim: built for task {sim.spec.name!r}, not {task!r}")
-    else:
-        sim.key = jax.random.PRNGKey(seed)
+    return record_scripted(sim, SCRIPTS[task], var, seed, return_views=return_views)
+
+
+def record_scripted(sim: DemoSim, script, var: dict, seed: int, *, spec: TaskSpec | None = None,
+                    return_views: bool = False):
+    """Record one demonstration per row of `var` with `script` (same seed and variations, same demonstrations).
+
+    Args:
+      sim: the `DemoSim` (its RANSAC key is reset from `seed`).
+      script: generator function (sim, variation row) -> yields (holding, ground truth) at every keyframe it
+        marks (the first: the start; then one after each of the task's steps).
+      var: {name: (D, ...) array} seeded variations (row i drives demonstration i).
+      spec: the task recorded (its name and steps), default `sim.spec`; it must share the sim's scene, camera
+        and active hand (one `DemoSim`, one compiled perception, serves every subtask of a scene).
+      return_views: also return the renderer segmentation (D, T, H, W) int32 geom ids.
+
+    Returns:
+      list of D `Demonstration`s; with return_views, (demos, geom_ids).
+    """
+    spec = sim.spec if spec is None else spec
+    for field in ("scene", "camera", "side"):
+        if getattr(spec, field) != getattr(sim.spec, field):
+            raise ValueError(f"spec: task {spec.name!r} has {field} {getattr(spec, field)!r}, the sim "
+                             f"{getattr(sim.spec, field)!r}")
+    n_demos = {int(np.shape(v)[0]) for v in var.values()}
+    if len(n_demos) != 1 or min(n_demos) < 1:
+        raise ValueError(f"var: expected arrays with one common leading size D >= 1, got sizes {sorted(n_demos)}")
+    sim.key = jax.random.PRNGKey(seed)
     demos, views = [], []
-    for i in range(n_demos):
+    for i in range(n_demos.pop()):
         vi = {k: v[i] for k, v in var.items()}
-        demo, geom = _demonstrate(sim, SCRIPTS[task], vi, i, seed)
+        demo, geom = _demonstrate(sim, script, vi, i, seed, spec)
         demos.append(demo)
         views.append(geom)
     return (demos, np.stack(views)) if return_views else demos
@@ -400,5 +499,5 @@ def ground_truth_free(demo: Demonstration) -> Demonstration:
     return Demonstration(demo.task, demo.frame_names, demo.keyframes, demo.steps, camera=demo.camera, meta={})
 
 
-__all__ = ["DemoSim", "SCRIPTS", "TASK_STEPS", "euler_xyz", "ground_truth_free", "record_task",
+__all__ = ["DemoSim", "SCRIPTS", "TASK_STEPS", "euler_xyz", "ground_truth_free", "record_scripted", "record_task",
            "socket_demo_variations"]

@@ -3,7 +3,10 @@
 - a_RV: the source node is the cluster at keyframe t nearest the active hand's position *after* the action
   (the object reached for); the destination the cluster at t + 1 nearest the hand.
 - a_RP: the source is the cluster nearest the hand at t; the destination the cluster at t + 1 most similar
-  to it (tuple overlap, see `most_similar_cluster`).
+  to it (tuple overlap, see `most_similar_cluster`; the paper's rule, `rp_rule="similarity"`), or with
+  `rp_rule="hand"` the cluster at t + 1 nearest the hand if it holds something after the action, else nearest
+  where the hand was before it (what it let go of): the proximity rule the paper uses for a_RV and a_VV, for
+  features whose tuples do not tell clusters apart (the untrained default weights: `rp_destination`).
 - a_VV: the tool is the cluster at t nearest the hand (the hand must hold something before and after);
   the target the other cluster at t nearest the tool's features carried to after the action; the
   interaction node the cluster at t + 1 nearest the hand.
@@ -65,6 +68,21 @@ def most_similar_cluster(obs: Observation, ids: np.ndarray, valid: np.ndarray) -
     return best
 
 
+RP_RULES = ("similarity", "hand")
+
+
+def rp_destination(before: Observation, after: Observation, src: int, hand_index: int,
+                   rp_rule: str = "similarity") -> int:
+    """The cluster of `after` an a_RP from cluster `src` of `before` leads to (rules in the module docstring)."""
+    if rp_rule == "similarity":
+        return most_similar_cluster(after, before.feature_ids[src], before.feature_valid[src])
+    if rp_rule == "hand":
+        held = bool(after.holding[hand_index])
+        point = (after if held else before).frame_pos[hand_index]
+        return nearest_cluster(after, np.asarray(point), where="a_RP destination")
+    raise ValueError(f"rp_rule: expected one of {RP_RULES}, got {rp_rule!r}")
+
+
 @dataclasses.dataclass(frozen=True)
 class StepNodes:
     """Clusters a step connects: `src` (and `target` for a_VV) at keyframe t, `dst` at keyframe t + 1."""
@@ -77,8 +95,8 @@ class StepNodes:
     target: int = -1
 
 
-def identify_step(demo: Demonstration, t: int) -> StepNodes:
-    """The clusters that step t of `demo` connects (rules in the module docstring).
+def identify_step(demo: Demonstration, t: int, rp_rule: str = "similarity") -> StepNodes:
+    """The clusters that step t of `demo` connects (rules in the module docstring; `rp_rule` one of `RP_RULES`).
 
     Raises:
       ValueError: a_VV while the active hand holds nothing (before or after), or fewer than two clusters
@@ -95,8 +113,7 @@ def identify_step(demo: Demonstration, t: int) -> StepNodes:
         return StepNodes(t, step.kind, h, src, dst)
     if step.kind == "RP":
         src = nearest_cluster(before, hand_b, where=where)
-        dst = most_similar_cluster(after, before.feature_ids[src], before.feature_valid[src])
-        return StepNodes(t, step.kind, h, src, dst)
+        return StepNodes(t, step.kind, h, src, rp_destination(before, after, src, h, rp_rule))
     # a_VV
     if not (bool(before.holding[h]) and bool(after.holding[h])):
         raise ValueError(

@@ -89,8 +89,9 @@ class PerceptionParams:
     Attributes:
       cnn: AlexNet parameters (conv1..conv5).
       shading: per-geom colours / patterns for the renderer.
-      oracle_body: (2,) int32 body ids of `ORACLE_POINTS` (-1 if the scene lacks the body);
-      oracle_local: (2, 8, 3) their object-frame points (used only with `PerceptionConfig.features="oracle"`).
+      oracle_body: (C,) int32 body ids of the oracle's clusters (`ORACLE_POINTS` by default: C = 2; -1 if the
+        scene lacks the body);
+      oracle_local: (C, 8, 3) their object-frame points (used only with `PerceptionConfig.features="oracle"`).
     """
 
     cnn: dict
@@ -139,8 +140,9 @@ def observe(mjx_model, data, params: PerceptionParams, key, cfg: PerceptionConfi
                                      point_mask=seg.labels == c)
 
     if cfg.features == "oracle":
-        if cfg.max_clusters != len(ORACLE_POINTS):
-            raise ValueError(f"cfg.max_clusters: the oracle has {len(ORACLE_POINTS)} clusters, got {cfg.max_clusters}")
+        n_oracle = int(params.oracle_body.shape[0])  # `perception_params(..., oracle_points=)`'s clusters
+        if cfg.max_clusters != n_oracle:
+            raise ValueError(f"cfg.max_clusters: the oracle has {n_oracle} clusters, got {cfg.max_clusters}")
         ids, level, response, xyz_world, uv, valid = _oracle_features(data, params, camera, cam_pos, cam_rot)
         cluster_valid = jnp.any(valid, axis=-1)
     else:
@@ -161,12 +163,15 @@ def observe(mjx_model, data, params: PerceptionParams, key, cfg: PerceptionConfi
     return obs, View(rgb=out.rgb, geom_id=out.geom_id, labels=seg.labels)
 
 
-def perception_params(model, cnn_params) -> PerceptionParams:
-    """`PerceptionParams` for an `mujoco.MjModel` and AlexNet parameters (host side)."""
+def perception_params(model, cnn_params, oracle_points=ORACLE_POINTS) -> PerceptionParams:
+    """`PerceptionParams` for an `mujoco.MjModel` and AlexNet parameters (host side).
+
+    oracle_points: the oracle's clusters, ((body name, ((x, y, z) object frame, metres) * K), ...), tool first
+    (default `ORACLE_POINTS`; every cluster the same K)."""
     import mujoco
 
-    bodies = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b, _ in ORACLE_POINTS], np.int32)
-    local = np.array([pts for _, pts in ORACLE_POINTS], np.float32)
+    bodies = np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b) for b, _ in oracle_points], np.int32)
+    local = np.array([pts for _, pts in oracle_points], np.float32)
     return PerceptionParams(cnn=cnn_params, shading=shading_from_model(model), oracle_body=jnp.asarray(bodies),
                             oracle_local=jnp.asarray(local))
 
