@@ -21,7 +21,8 @@ from atgjax.learn.tasks import PAPER_DEMOS, RATCHET_SUBTASKS, ratchet_subtask_va
 from atgjax.sim.sensors import FRAME_INDEX
 from atgjax.sim.truth import geom_ids
 from atgjax.studies.ratchet_atgs import build_ratchet_atgs, draw_ratchet_atgs, plan_device, plan_host, summarize
-from atgjax.studies.ratchet_demos import ratchet_sim, record_ratchet_task, record_subtask
+from atgjax.sim.ratchet import TIGHTENED_RAD
+from atgjax.studies.ratchet_demos import SUBTASK_PREDICATE, ratchet_sim, record_ratchet_task, record_subtask, subtask_script
 
 SIZE = 67
 A, B, C, D, E = RATCHET_SUBTASKS
@@ -57,7 +58,8 @@ def test_subtask_variations_are_seeded_bounded_and_leave_the_grasp_unchanged():
         np.testing.assert_array_equal(a[k], b[k])
     other = ratchet_subtask_variations(E, 3, 4)  # another subtask draws another stream
     assert not np.allclose(a["bolt_xy"], other["bolt_xy"])
-    assert np.all((a["turn"] >= 0.45) & (a["turn"] <= 0.55)) and np.all(np.linalg.norm(a["bolt_xy"], axis=1) <= 0.02)
+    assert np.all((a["turn"] >= 1.00) & (a["turn"] <= 1.10)) and np.all(np.linalg.norm(a["bolt_xy"], axis=1) <= 0.02)
+    assert np.all((a["mate_yaw"] >= 0.26) & (a["mate_yaw"] <= 0.36))
     assert np.all((a["approach_height"] >= 0.008) & (a["approach_height"] <= 0.012))
     # Subtask (a) keeps the grasp demonstrator's variations (atgjax.learn.demonstrators.record_task).
     from atgjax.learn.tasks import variations
@@ -148,6 +150,34 @@ def test_demonstrations_do_what_their_keyframes_say(ratchet):
         assert seen & ratchet_g and not seen & palm_g  # the hand has left the camera's view
 
 
+def _assert_subtasks_succeed(status_of, seed):
+    """status_of(task, d) -> the truths of demonstration d's keyframes (each with "status", the sim's predicates)."""
+    for task in RATCHET_SUBTASKS:
+        for d in range(PAPER_DEMOS[task]):
+            truths = status_of(task, d)
+            end = truths[-1]["status"]
+            assert end[SUBTASK_PREDICATE[task]], (seed, task, d, end)
+            if task == C:  # the clockwise stroke tightens >= 30°, the anticlockwise one ratchets (within 2°)
+                turned, back = (truths[t]["status"]["bolt_angle_rad"] for t in (1, 2))
+                assert turned >= TIGHTENED_RAD and abs(back - turned) <= np.radians(2.0), (seed, d, turned, back)
+            if task == D:  # removing the socket keeps the tightening
+                assert end["tightened"], (seed, d, end)
+
+
+def test_every_demonstration_ends_its_subtask_by_the_simulator_predicates(ratchet):
+    sim, recorded, _ = ratchet
+    assert [len(recorded[t].end_status) for t in RATCHET_SUBTASKS] == [PAPER_DEMOS[t] for t in RATCHET_SUBTASKS]
+    _assert_subtasks_succeed(lambda task, d: recorded[task].demos[d].meta["truth"], 0)
+    # Seed 1: the same scripts in C MuJoCo without perception (the recorded demonstrations run exactly these).
+    from atgjax.learn.tasks import variations
+
+    def replay(task, d):
+        var = {k: v[d] for k, v in variations(task, 1, PAPER_DEMOS[task]).items()}
+        return [truth for _, truth in subtask_script(task)(sim, var)]
+
+    _assert_subtasks_succeed(replay, 1)
+
+
 def test_each_subtask_starts_where_the_previous_one_ends(ratchet):
     _, recorded, _ = ratchet
     lifted = [_truth(recorded, B, d, 0) for d in range(PAPER_DEMOS[B])]
@@ -194,7 +224,9 @@ def test_each_subtask_atg_has_fig8_structure(ratchet):
         act = r.atg.edges[r.step_edges[task][s][0]].action
         assert int(act.reference) == REF_END_EFFECTOR and not np.asarray(act.search_cov).any()
     lift = np.asarray(r.atg.edges[r.step_edges[D][0][0]].action.offset_pos[0])
-    assert lift[2] > 0.06 and np.linalg.norm(lift[:2]) < 0.005  # removal: straight up in the hand frame
+    # removal: straight up in the hand frame (within 6°: the mating's press leaves the palm ~5 mm off its target
+    # along the handle, and the measured start pose carries it into the learned offset)
+    assert lift[2] > 0.06 and np.linalg.norm(lift[:2]) < 0.1 * lift[2]
 
 
 def test_aspect_nodes_show_the_objects_fig8_names(ratchet):

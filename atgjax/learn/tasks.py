@@ -26,7 +26,8 @@ Variation is drawn per demonstration from a seeded generator, continuous and uni
 person resetting the scene by hand would produce): the holder's place on the table and the ratchet's place in
 the holder (slide along the slot, small lateral shift and yaw); the drill's place and yaw; the hand's start;
 for the ratchet subtasks also the bolt platform's place, the socket's height above the bolt at the a_VV's end,
-the turn angle, the removal lift and the ratchet's place along the slot when it is put back.
+the handle's yaw at the mating, the turn angle, the removal lift and the ratchet's place along the slot when it is
+put back.
 """
 
 from __future__ import annotations
@@ -167,9 +168,10 @@ def ratchet_subtask_variations(task: str, seed: int, n: int, *, holder_xy_max_m:
                                slide_max_m: float = 0.012, lateral_max_m: float = 0.002, yaw_max_rad: float = 0.05,
                                hand_xy_max_m: float = 0.02, bolt_xy_max_m: float = 0.02,
                                approach_height_m: tuple[float, float] = (0.008, 0.012),
-                               turn_rad: tuple[float, float] = (0.45, 0.55),
+                               turn_rad: tuple[float, float] = (1.00, 1.10),
                                remove_lift_m: tuple[float, float] = (0.07, 0.09),
-                               return_slide_max_m: float = 0.008) -> dict[str, np.ndarray]:
+                               return_slide_max_m: float = 0.008,
+                               mate_yaw_rad: tuple[float, float] = (0.26, 0.36)) -> dict[str, np.ndarray]:
     """Seeded placements for n demonstrations of a later ratchet subtask (one of `RATCHET_SUBTASKS[1:]`).
 
     A demonstration of subtask k replays subtasks a..k-1 first (unrecorded), so it draws the variation of the
@@ -180,8 +182,11 @@ def ratchet_subtask_variations(task: str, seed: int, n: int, *, holder_xy_max_m:
     Returns:
       the keys of `ratchet_variations` and {"bolt_xy": (n, 2) bolt platform offset on the table, world, m;
        "approach_height": (n,) socket tip above the bolt top at the a_VV's end, m; "turn": (n,) magnitude of each
-       tightening turn about the socket axis, rad; "remove_lift": (n,) hand lift removing the socket, m;
-       "return_slide": (n,) the ratchet's place along the holder slot (holder x) when put back, m} float64.
+       tightening turn about the socket axis, rad (about 60°: the nut turns by it less a 0-10° catch and the grasp's
+       compliance, and must reach 30°); "remove_lift": (n,) hand lift removing the socket, m;
+       "return_slide": (n,) the ratchet's place along the holder slot (holder x) when put back, m; "mate_yaw": (n,)
+       the handle's yaw in the bolt platform's frame at the mating, rad (+ = counter-clockwise from above: the
+       clockwise strokes then keep the palm within reach and the handle clear of the holder's posts)} float64.
     """
     if task not in RATCHET_SUBTASKS[1:]:
         raise ValueError(f"task: expected one of {RATCHET_SUBTASKS[1:]}, got {task!r}")
@@ -191,7 +196,8 @@ def ratchet_subtask_variations(task: str, seed: int, n: int, *, holder_xy_max_m:
     out = _grasp_draws(rng, n, holder_xy_max_m, slide_max_m, lateral_max_m, yaw_max_rad, hand_xy_max_m)
     out.update({"bolt_xy": _disc(rng, bolt_xy_max_m, n), "approach_height": rng.uniform(*approach_height_m, n),
                 "turn": rng.uniform(*turn_rad, n), "remove_lift": rng.uniform(*remove_lift_m, n),
-                "return_slide": rng.uniform(-return_slide_max_m, return_slide_max_m, n)})
+                "return_slide": rng.uniform(-return_slide_max_m, return_slide_max_m, n),
+                "mate_yaw": rng.uniform(*mate_yaw_rad, n)})
     return out
 
 

@@ -12,19 +12,30 @@ subtasks a..k-1 (unrecorded, with the demonstration's own seeded variation), the
     a grasp_ratchet    in holder (no hand), pregrasp, grasped in the holder,  a_RV, a_RP (hand), a_RP (hand)
                        grasped out of the holder (lifted 8 cm)
     b mate_socket      held above the holder, socket 8-12 mm above the bolt,  a_VV, a_RP (body frame, search)
-                       mated (socket over the bolt)
+                       handle at yaw 15-21°, mated (socket pressed on)
     c tighten_bolt     mated, turned clockwise, turned back                   a_RP (hand), a_RP (hand)
     d remove_socket    turned back, socket lifted off the bolt                a_RP (hand)
     e return_ratchet   held above the bolt, in the holder slot (held),        a_VV, a_RP (hand)
                        released (hand out of view)
 
+The mating (b) turns the handle to a yaw of 15-21° (variation `mate_yaw`, bolt platform frame) during its a_VV and
+its a_RP presses: the palm target `MATE_PRESS_M` (15 mm) below the seated pose. The held ratchet hangs 12-18°
+tilted in the compliant grasp, and a socket only aimed at the seat stopped 2-3 mm up (4 mm without a press), where
+a turn half-drives the nut or misses it; pressed, it seats 1.0-2.5 mm up (tilt 6-13° in three measured), within `mated`'s 3 mm.
+
 The turns of (c) are the paper's type a_2 demonstrations: the palm moves on a circle about the socket axis while
-it yaws by the same angle (`DemoSim.move_arc`), so with the socket 0.13 m from the grip along the handle each
-turn's a_RP, in the hand frame, has a position offset 0.13 (1 - cos θ, -sin θ, 0) m and a yaw of θ (θ < 0:
-clockwise seen from above, the tightening direction of a right-hand thread). The engaged socket turns the scene's
-nut (hinge `bolt_turn`, + = clockwise; its lugs ratchet, so the counter-clockwise stroke leaves it): the demonstrator
-only moves the hand, the physics does the rest, and the ground truth records the nut's angle (seed 0: a 0.51 rad
-clockwise stroke turned it 0.36 rad, the stroke back 0.03 rad further).
+it yaws by the same angle (`DemoSim.move_arc`, `TURN_STEPS` physics steps), so with the socket 0.13 m from the grip
+along the handle each turn's a_RP, in the hand frame, has a position offset 0.13 (1 - cos θ, -sin θ, 0) m and a yaw
+of θ (θ < 0: clockwise seen from above, the tightening direction of a right-hand thread). Each stroke is 57-63°
+(variation `turn`): the nut turns by the stroke less the lugs' catch (0-10°) and the grasp's compliance, and
+`tightened` needs 30° (0.45-0.55 rad strokes gave 17-31°). Starting at +15-21° the clockwise stroke ends at
+-36..-48°: the palm stays inside the 0.75 m reach sphere (at most 0.741 m from the shoulder; from yaw 0 it would
+end ~2 cm outside) and the handle clear of the holder's posts (reached at a seated yaw of about +52°). The engaged
+socket turns the scene's nut (hinge `bolt_turn`, + = clockwise; its lugs ratchet, so the counter-clockwise stroke
+leaves it): the demonstrator only moves the hand, the physics does the rest, and the ground truth records the nut's
+angle and every keyframe's subtask predicates (`subtask_truth`). Measured (C MuJoCo, seeds 0 and 1, all 24
+demonstrations of the paper's counts): every subtask's predicate holds at its end; the bolt at 47.8-57.6° after
+(c) (the return stroke moves it less than 2°: tests/test_ratchet_atgs.py).
 
     >>> demos = record_ratchet_task(seed=0, width=67, height=67)        # {subtask: RecordedSubtask}
     >>> demos["mate_socket"].demos                                       # 4 Demonstrations, steps a_VV, a_RP
@@ -45,16 +56,22 @@ from atgjax.learn.demonstrators import (
     record_scripted,
 )
 from atgjax.learn.tasks import PAPER_DEMOS, RATCHET_SUBTASKS, task_spec, variations
+from atgjax.sim.ratchet import SUBTASKS as SIM_SUBTASKS
 
 # Demonstrator geometry (metres); see atgjax/sim/assets/ratchet_task.xml and atgjax.sim.scenes.DIMENSIONS.
 MATE_VIA_ABOVE_M = 0.03  # the a_VV's via point: the socket this much above its end pose, then straight down
-MATE_PRESS_M = 0.003  # the mating drop aims this far below the seated height (the hand presses the socket down)
+MATE_PRESS_M = 0.015  # the mating drop aims the palm this far below the seated pose (the hand presses the socket)
 VV_PASSES = 2  # corrective passes on the measured error (the held ratchet's weight sags the palm)
 RETURN_ABOVE_M = 0.06  # putting back: the ratchet first above its slot, then straight down
 RETURN_CLEARANCE_M = 0.002  # ... to this far above its resting height; it settles when released
 RETREAT_UP_M = 0.06  # after the release the palm rises clear of the posts, ...
 RETREAT_M = (-0.12, -0.06, 0.15)  # ... then moves by this in its own frame (back along the handle, up): out of view
-TURN_SEGMENTS = 8  # chords of each turn's arc
+TURN_SEGMENTS = 16  # chords of each turn's arc
+TURN_STEPS = 320  # physics steps (5 ms) per turn: 1.6 s (a fast turn lags behind the hand's compliance)
+
+
+# The simulator predicate (`atgjax.sim.ratchet.SUBTASKS`) that judges each subtask at its end (000 §IV-B, Table I).
+SUBTASK_PREDICATE = dict(zip(RATCHET_SUBTASKS, SIM_SUBTASKS))
 
 
 def _bolt_hinge_qpos(model) -> int | None:
@@ -91,30 +108,68 @@ def _truth(sim: DemoSim) -> dict:
             "grasp_active": bool(d.eq_active[sim._name_id("equality", sim.spec.weld)])}
 
 
-def _phase_mate(sim: DemoSim, var: dict):
-    """(b) Mate the socket to the bolt; yields (holding, truth) per keyframe (3)."""
-    from atgjax.sim.scenes import DIMENSIONS
+def subtask_truth(sim: DemoSim) -> dict:
+    """The simulator's subtask predicates now (`atgjax.sim.ratchet.subtask_status` on a forwarded copy of the sim's
+    MjData, so the simulation itself is untouched): {"grasped", "mated", "tightened", "removed", "replaced": bool,
+    "bolt_angle_rad": float (radians, + = clockwise from above)}."""
+    import copy
 
+    import mujoco
+
+    from atgjax.sim.ratchet import subtask_status
+
+    d = copy.copy(sim.data)
+    mujoco.mj_forward(sim.model, d)
+    return {k: (float(v) if k == "bolt_angle_rad" else bool(v)) for k, v in subtask_status(sim.model, d).items()}
+
+
+def _phase_mate(sim: DemoSim, var: dict):
+    """(b) Mate the socket to the bolt; yields (holding, truth) per keyframe (3).
+
+    The a_VV brings the socket tip onto the bolt axis, `approach_height` above the bolt top, with the handle turned
+    to yaw `mate_yaw` in the bolt platform's frame (about +15°: the 60° clockwise stroke of (c) then stays inside
+    the palm's reach and the handle clear of the holder's posts); the a_RP presses the socket down onto the plate:
+    the palm target `MATE_PRESS_M` below the seated pose (measured: the position actuators and the lugs' springs
+    leave a socket only aimed at the seat 2-3 mm up, where a turn half-drives the nut or misses it)."""
     yield True, _truth(sim)
-    # a_VV: the socket tip onto the bolt axis, `approach_height` above the bolt top (via a point above it).
+    # a_VV: turn the handle about the palm to the mating yaw (the palm's rotation is a yaw), the tip onto the bolt
+    # axis via a point above it, then corrective passes on the measured tip error.
     goal = _site(sim, "bolt_top") + np.array([0.0, 0.0, float(var["approach_height"])])
-    for k in range(1 + VV_PASSES):
-        above = np.array([0.0, 0.0, MATE_VIA_ABOVE_M if k == 0 else 0.0])
-        sim.move("right", sim.hand_target("right")[0] + goal + above - _site(sim, "socket_tip"))
+    _, r_platform = sim.body_pose("bolt_platform")
+    _, r_ratchet = sim.body_pose("ratchet")
+    yaw_platform = float(np.arctan2(r_platform[1, 0], r_platform[0, 0]))
+    turn = _wrap(yaw_platform + float(var["mate_yaw"]) - float(np.arctan2(r_ratchet[1, 0], r_ratchet[0, 0])))
+    pos, rot = sim.hand_target("right")
+    palm = sim.body_pose("right_palm")[0]
+    tip_turned = palm + _rot_z(turn) @ (_site(sim, "socket_tip") - palm)
+    above = np.array([0.0, 0.0, MATE_VIA_ABOVE_M])
+    sim.move("right", pos + goal + above - tip_turned, rot + np.array([0.0, 0.0, turn]))
+    for _ in range(VV_PASSES):
+        sim.move("right", sim.hand_target("right")[0] + goal - _site(sim, "socket_tip"))
     yield True, _truth(sim)
-    # a_RP in the body frame with the structural search flagged: press the socket straight down over the bolt.
-    drop = float(var["approach_height"]) + DIMENSIONS["bolt_height_above_plate"] + MATE_PRESS_M
+    # a_RP in the body frame with the structural search flagged: press the socket straight down onto the plate.
+    drop = float(_site(sim, "socket_tip")[2] - _site(sim, "bolt_base")[2]) + MATE_PRESS_M
     sim.move("right", sim.hand_target("right")[0] - np.array([0.0, 0.0, drop]))
     yield True, _truth(sim)
+
+
+def _wrap(a: float) -> float:
+    """Angle a (radians) wrapped to (-pi, pi]."""
+    return float(np.pi - np.mod(np.pi - a, 2.0 * np.pi))
+
+
+def _rot_z(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _phase_tighten(sim: DemoSim, var: dict):
     """(c) Two tightening turns about the socket axis (clockwise, then back); yields 3 keyframes."""
     yield True, _truth(sim)
     axis = _site(sim, "bolt_top")[:2]  # the mated socket's axis is the bolt's
-    sim.move_arc("right", axis, -float(var["turn"]), TURN_SEGMENTS)
+    sim.move_arc("right", axis, -float(var["turn"]), TURN_SEGMENTS, move_steps=TURN_STEPS)
     yield True, _truth(sim)
-    sim.move_arc("right", axis, float(var["turn"]), TURN_SEGMENTS)
+    sim.move_arc("right", axis, float(var["turn"]), TURN_SEGMENTS, move_steps=TURN_STEPS)
     yield True, _truth(sim)
 
 
@@ -154,7 +209,8 @@ PHASES = {"grasp_ratchet": SCRIPTS["grasp_ratchet"], "mate_socket": _phase_mate,
 def subtask_script(task: str):
     """The demonstrator of subtask `task`: replays the earlier subtasks (unrecorded), then records `task`.
 
-    Returns a generator function (sim, variation row) -> yields (holding, truth) per keyframe of `task`."""
+    Returns a generator function (sim, variation row) -> yields (holding, truth) per keyframe of `task`; each truth
+    has "status": `subtask_truth` at that keyframe (the simulator's predicates: evaluation only)."""
     if task not in RATCHET_SUBTASKS:
         raise ValueError(f"task: expected one of {RATCHET_SUBTASKS}, got {task!r}")
     k = RATCHET_SUBTASKS.index(task)
@@ -163,7 +219,8 @@ def subtask_script(task: str):
         for earlier in RATCHET_SUBTASKS[:k]:
             for _ in PHASES[earlier](sim, var):
                 pass
-        yield from PHASES[task](sim, var)
+        for holding, truth in PHASES[task](sim, var):
+            yield holding, {**truth, "status": subtask_truth(sim)}
 
     return script
 
@@ -198,6 +255,11 @@ class RecordedSubtask:
     seconds: float
     physics_s: float
     perception_s: float
+
+    @property
+    def end_status(self) -> list[dict]:
+        """Per demonstration, the simulator's predicates at its last keyframe (`subtask_truth`)."""
+        return [demo.meta["truth"][-1]["status"] for demo in self.demos]
 
 
 def record_subtask(task: str, seed: int, n_demos: int | None = None, *, sim: DemoSim | None = None,
@@ -249,4 +311,5 @@ def record_ratchet_task(seed: int = 0, n_demos: dict | None = None, *, sim: Demo
     return {t: record_subtask(t, seed, counts[t], sim=sim) for t in tasks}
 
 
-__all__ = ["PHASES", "RecordedSubtask", "ratchet_sim", "record_ratchet_task", "record_subtask", "subtask_script"]
+__all__ = ["PHASES", "SUBTASK_PREDICATE", "RecordedSubtask", "ratchet_sim", "record_ratchet_task", "record_subtask",
+           "subtask_script", "subtask_truth"]
