@@ -1,18 +1,23 @@
-"""Closed-form execution of an action by a hand that translates (its orientation held at the grasp's).
+"""Closed-form execution of an action: the hand's rigid motion that minimises the action's potential.
 
 For a rigidly held tool moved by a hand translation t, the a_VV potential φ_V = Σ_m |v_m + t − g_m|² is
-minimised by t = mean_m (g_m − v_m) (000 §III-A5); the a_RP / a_RV potentials of the hand frame by t = goal −
-frame. These are exact, so the agent loop (`atgjax.agent`) uses them instead of descending φ numerically; the
-position-controlled hand (`atgjax.sim`) then realises t. `combine_pair_moves` also offers robust variants of
-the a_VV's mean (median, consensus) for features that are re-found on the wrong part of an object.
+minimised by t = mean_m (g_m − v_m) (000 §III-A5): an a_VV translates the hand (its orientation held). The
+a_RP / a_RV potential φ_R of the hand frame (position and orientation, `atgjax.actions.potentials`) is zero at
+the frame's goal pose, reached by the rigid motion x ↦ ΔR (x − p) + p + t of the hand with t = goal − p and
+ΔR = q_goal ⊗ q⁻¹ (p, q the frame's current pose; `frame_command`); the action's other frames (fingertips) get
+their goal positions. These are exact, so the agent loop (`atgjax.agent`) uses them instead of descending φ
+numerically; the body (`atgjax.agent.HandBody`) then realises them. `combine_pair_moves` also offers robust
+variants of the a_VV's mean (median, consensus) for features that are re-found on the wrong part of an object.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
+from flax import struct
 
-from atgjax.actions.potentials import goals_from_features, goals_from_frames, match_features
+from atgjax.actions.potentials import action_goals, goals_from_features, goals_from_frames, match_features
 from atgjax.actions.types import KIND_RP, KIND_VV, ActionArrays
+from atgjax.geometry import se3
 
 COMBINE_MODES = ("mean", "median", "consensus")
 
@@ -80,8 +85,7 @@ def frame_translation(action: ActionArrays, feature_ids, feature_xyz, feature_va
     """The hand translation of an a_RP or a_RV: its first controlled frame's goal − that frame (metres).
 
     a_RP with the end-effector reference and no rotation is its offset; a_RV's goal is the mean of its referenced
-    features + offset (features and frames in one frame). Orientation goals are not executed (the hand only
-    translates; see the module docstring).
+    features + offset (features and frames in one frame). The translation part of `frame_command`.
 
     Returns:
       (translation (3,), ok () bool: the goal could be computed).
@@ -95,3 +99,53 @@ def frame_translation(action: ActionArrays, feature_ids, feature_xyz, feature_va
     goal = jnp.where(is_rp, rp_pos[0], rv_pos[0])
     ok = action.slot_valid[0] & (action.frame_ids[0] >= 0) & jnp.where(is_rp, True, rv_ok[0])
     return jnp.where(ok, goal - frame_pos[idx], 0.0), ok & (action.kind != KIND_VV)
+
+
+IDENTITY_QUAT = (1.0, 0.0, 0.0, 0.0)
+
+
+@struct.dataclass
+class FrameCommand:
+    """The full frame goals of one a_RP / a_RV (one world; world frame).
+
+    Attributes:
+      move: (3,) translation of the hand frame (slot 0), metres (`frame_translation`).
+      turn: (4,) its rotation ΔR = q_goal ⊗ q⁻¹ (w, x, y, z), about `pivot`; identity without an orientation goal.
+      pivot: (3,) the hand frame's current position, metres: the hand moves by x ↦ ΔR (x − pivot) + pivot + move.
+      frame_ids: (R,) int32 the action's controlled frames; goal_pos: (R, 3) their goal positions, metres;
+      goal_valid: (R,) bool the goal could be computed (every slot, the hand's included; fingertip slots are
+        what a body turns into finger targets).
+      ok: () bool the hand frame's goal could be computed (an a_RP / a_RV with a valid slot 0).
+    """
+
+    move: jnp.ndarray
+    turn: jnp.ndarray
+    pivot: jnp.ndarray
+    frame_ids: jnp.ndarray
+    goal_pos: jnp.ndarray
+    goal_valid: jnp.ndarray
+    ok: jnp.ndarray
+
+
+def frame_command(action: ActionArrays, feature_ids, feature_xyz, feature_valid, frame_pos, frame_quat) -> FrameCommand:
+    """The `FrameCommand` of an a_RP or a_RV (an a_VV gives ok = False: use `vv_translation`).
+
+    Goals are `atgjax.actions.action_goals`'s: a_RP offsets from the current frames (offset_quat relative, in the
+    end-effector or body reference), a_RV features + offsets with goal_quat absolute. Slot 0 is the hand frame;
+    where its orientation is controlled (`orient_valid[0]`), turn = q_goal ⊗ q_cur⁻¹, else identity.
+
+    Args:
+      action: ActionArrays (R, K); feature_ids (N, 3), feature_xyz (N, 3), feature_valid (N,): the observed
+        features; frame_pos (F, 3), frame_quat (F, 4): the robot frames (one frame for all, e.g. world).
+    """
+    goals = action_goals(action, feature_ids, feature_xyz, feature_valid, frame_pos, frame_quat)
+    idx = jnp.clip(action.frame_ids[0], 0, frame_pos.shape[0] - 1)
+    # = frame_translation's (the same goal, the same arithmetic)
+    ok = goals.valid[0] & (action.frame_ids[0] >= 0) & (action.kind != KIND_VV)
+    move = jnp.where(ok, goals.pos[0] - frame_pos[idx], 0.0)
+    cur_q = se3.quat_normalize(frame_quat[idx])
+    turn = se3.quat_normalize(se3.quat_mul(goals.quat[0], se3.quat_conj(cur_q)))
+    orient = ok & goals.orient_valid[0]
+    identity = jnp.asarray(IDENTITY_QUAT, jnp.float32)
+    return FrameCommand(move=move, turn=jnp.where(orient, turn, identity), pivot=frame_pos[idx],
+                        frame_ids=action.frame_ids, goal_pos=goals.pos, goal_valid=goals.valid & ok, ok=ok)

@@ -14,11 +14,14 @@ One step:
   3. `atgjax.graph.planner.plan_from_maps`: the first action edge of the shortest path from the MAP nodes to
      the goal, a_VV edges usable only while both their tool and target nodes are MAP nodes, through equivalence
      links between ATGs, with the merge fallback when no MAP node has a path;
-  4. the edge's action in closed form for the translating hand (`atgjax.actions.translation`): an a_VV's
-     translation from the features of the clusters mapped to its tool and target nodes; an a_RP / a_RV's
-     frame goal;
-  5. physics (`body.move`; after an a_RP also `body.settle`, and the structural search where the task marks
-     the edge).
+  4. the edge's action in closed form (`atgjax.actions.translation`): an a_VV's hand translation from the
+     features of the clusters mapped to its tool and target nodes; an a_RP / a_RV's full frame goals
+     (`frame_command`: the hand frame's rigid motion, translation `move` and rotation `turn` about its current
+     position, and the goal positions of its other frames, e.g. the fingertips of a grip change);
+  5. physics: `body.execute(world, decision)` (one rollout of every world per step: `HandBody` follows the
+     hand's motion as a screw path, maps fingertip goals to finger targets and updates the grasp weld; a body
+     without `execute`, one that only translates, gets `body.move(world, decision.move)`); after an a_RP /
+     a_RV also `body.settle`, and the structural search where the task marks the edge.
 
 An a_VV is repeated with a fresh observation at every step (000 §III-A5) until its translation is shorter than
 `converged_m`, longer than the last one it executed (the features no longer agree: the servo diverges), its
@@ -30,7 +33,9 @@ next step's filter predicts with it. The state carries what the filter and the r
 Batching: `agent_step` and `run_episode` are unbatched (vmap them). Under vmap a `lax.cond` on per-world data
 runs both branches, so `run_batch` runs the expensive optional stages (the settling after an a_RP, the
 structural search) once per step for the whole batch, only when some world needs them, on a batched
-predicate (`jnp.any`): same results as vmapping `run_episode`, less physics.
+predicate (`jnp.any`): same results as vmapping `run_episode`, less physics. Whatever each world's edge (a_VV
+translation, a_RP / a_RV rotation, grip change, nothing), its motion is per-world actuator targets of one
+rollout (`body.execute`), so the physics is traced once per step, not once per kind of motion.
 """
 
 from __future__ import annotations
@@ -41,8 +46,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from atgjax.actions.translation import frame_translation, vv_translation
+from atgjax.actions.translation import IDENTITY_QUAT, FrameCommand, frame_command, vv_translation
 from atgjax.actions.types import KIND_RP, KIND_RV, KIND_VV, ActionArrays
+from atgjax.agent.hand import ROT_EPS_RAD
 from atgjax.agent.task import AgentConfig, Task
 from atgjax.aspects import log_likelihood
 from atgjax.geometry import se3
@@ -91,8 +97,16 @@ class AgentState:
 class Decision:
     """What one step commands the body to do (one world).
 
+    The hand (the action's slot 0 frame) moves rigidly by x ↦ R(turn) (x − pivot) + pivot + move (world frame);
+    the other frames of an a_RP / a_RV (fingertips) have goal positions. Nothing executed: move 0, turn
+    identity, no goal.
+
     Attributes:
       move: (3,) hand translation, world frame, metres (0: none).
+      turn: (4,) hand rotation (w, x, y, z), world frame, about `pivot` (identity: none).
+      pivot: (3,) the hand frame's position when observed, world, metres.
+      frame_ids: (R,) int32 the executed action's frames (`atgjax.sim.ROBOT_FRAMES` indices);
+      goal_pos: (R, 3) their goal positions, world, metres; goal_valid: (R,) bool executed goals.
       settle: () bool an a_RP / a_RV was executed (settle the hand after its move).
       search: () bool the executed edge incorporates the structural search.
       rest: (6,) wrist force / torque before the move (the search's free-hanging reference).
@@ -102,6 +116,11 @@ class Decision:
     settle: jnp.ndarray
     search: jnp.ndarray
     rest: jnp.ndarray
+    turn: jnp.ndarray
+    pivot: jnp.ndarray
+    frame_ids: jnp.ndarray
+    goal_pos: jnp.ndarray
+    goal_valid: jnp.ndarray
 
 
 def init_state(task: Task, n_clusters: int) -> AgentState:
@@ -221,24 +240,31 @@ def vv_clusters(datg, edge, maps):
             jnp.any(is_tool) & jnp.any(is_target) & (datg.edge_pair[e] >= 0))
 
 
+def edge_frames(datg, edge, obs) -> FrameCommand:
+    """The `FrameCommand` of executing a_RP / a_RV `edge` once from observation `obs` (all clusters' features
+    and the robot frames, world frame); ok = False for an a_VV or no edge."""
+    act = _edge_action(datg, edge)
+    quat = jax.vmap(se3.mat_to_quat)(obs.frame_rot)
+    fc = frame_command(act, obs.feature_ids.reshape(-1, 3), obs.feature_xyz.reshape(-1, 3),
+                       obs.feature_valid.reshape(-1), obs.frame_pos, quat)
+    return fc.replace(ok=fc.ok & (edge >= 0))
+
+
 def edge_command(datg, edge, maps, obs, cfg: AgentConfig):
     """The hand translation (3,) of executing `edge` once from observation `obs`, whether its goal could be
-    computed, and its length. a_VV: from the clusters mapped to its tool and target nodes (`vv_clusters`)."""
+    computed, its length, and the edge's `FrameCommand` (`edge_frames`: its rotation and other frames' goals).
+    a_VV: from the clusters mapped to its tool and target nodes (`vv_clusters`)."""
     act = _edge_action(datg, edge)
     tc, gc, found = vv_clusters(datg, edge, maps)
     tool = (obs.feature_ids[tc], obs.feature_xyz[tc], obs.feature_valid[tc])
     target = (obs.feature_ids[gc], obs.feature_xyz[gc], obs.feature_valid[gc])
     vv_delta, vv_ok, _ = vv_translation(act, tool, target, cfg.combine, cfg.consensus_m)
-    ids = obs.feature_ids.reshape(-1, 3)
-    xyz = obs.feature_xyz.reshape(-1, 3)
-    valid = obs.feature_valid.reshape(-1)
-    quat = se3.mat_to_quat(obs.frame_rot)
-    fr_delta, fr_ok = frame_translation(act, ids, xyz, valid, obs.frame_pos, quat)
+    fc = edge_frames(datg, edge, obs)
     is_vv = act.kind == KIND_VV
-    delta = jnp.where(is_vv, vv_delta, fr_delta)
-    ok = (edge >= 0) & jnp.where(is_vv, vv_ok & found, fr_ok)
+    delta = jnp.where(is_vv, vv_delta, fc.move)
+    ok = (edge >= 0) & jnp.where(is_vv, vv_ok & found, fc.ok)
     delta = jnp.where(ok, delta, 0.0)
-    return delta, ok, jnp.linalg.norm(delta)
+    return delta, ok, jnp.linalg.norm(delta), fc
 
 
 def decide(world, state: AgentState, task: Task, body, cfg: AgentConfig):
@@ -261,7 +287,7 @@ def decide(world, state: AgentState, task: Task, body, cfg: AgentConfig):
     p1 = plan_from_maps(datg, maps, task.goal, eq, task.fallback)
     edge1 = p1["edge"]
     act1 = _edge_action(datg, edge1)
-    d1, ok1, size1 = edge_command(datg, edge1, p1["maps"], obs, cfg)
+    d1, ok1, size1, fc1 = edge_command(datg, edge1, p1["maps"], obs, cfg)
     is_vv1 = (edge1 >= 0) & (act1.kind == KIND_VV)
     pair1 = datg.edge_pair[jnp.maximum(edge1, 0)]
     same = (state.edge >= 0) & ((edge1 == state.edge) | (pair1 == state.edge))
@@ -273,7 +299,7 @@ def decide(world, state: AgentState, task: Task, body, cfg: AgentConfig):
     belief2 = jnp.where(vv_stop, predict(belief, datg, act1, fp), belief)
     maps2 = jnp.where(vv_stop, assign_nodes(belief2, informed, cfg.distinct_nodes), maps)
     p2 = plan_from_maps(datg, maps2, task.goal, eq, task.fallback)
-    d2, ok2, _ = edge_command(datg, p2["edge"], p2["maps"], obs, cfg)
+    d2, ok2, _, fc2 = edge_command(datg, p2["edge"], p2["maps"], obs, cfg)
     edge = jnp.where(vv_stop, p2["edge"], edge1)
     act = _edge_action(datg, edge)
     kind = jnp.where(edge >= 0, act.kind, -1)
@@ -284,6 +310,9 @@ def decide(world, state: AgentState, task: Task, body, cfg: AgentConfig):
     frame_act = execute & ((kind == KIND_RP) | (kind == KIND_RV))
     vv_exec = execute & is_vv
     move = jnp.where(vv_exec, cfg.gain * delta, jnp.where(frame_act, delta, 0.0))
+    fc = jax.tree_util.tree_map(lambda a, b: jnp.where(vv_stop, a, b), fc2, fc1)
+    turn = jnp.where(frame_act, fc.turn, jnp.asarray(IDENTITY_QUAT, jnp.float32))
+    rotates = se3.quat_angle(turn) > ROT_EPS_RAD
     at_goal = jnp.where(vv_stop, p2["at_goal"], p1["at_goal"])
     new = AgentState(
         belief=belief2, last_action=jax.tree_util.tree_map(lambda a, b: jnp.where(frame_act, a, b), act,
@@ -296,33 +325,49 @@ def decide(world, state: AgentState, task: Task, body, cfg: AgentConfig):
     tc, _, _ = vv_clusters(datg, edge, jnp.where(vv_stop, p2["maps"], p1["maps"]))
     mover = jnp.where(is_vv, tc, jnp.where(vv_stop, p2["cluster"], p1["cluster"]))
     moved = (jnp.arange(xyz.shape[0]) == mover)[:, None] & execute
-    new = new.replace(track_xyz=jnp.where(moved, xyz + move[None, :], xyz).astype(jnp.float32))
+    turned = (xyz - fc.pivot[None, :]) @ se3.quat_to_mat(turn).T + (fc.pivot + move)[None, :]
+    carried = jnp.where(rotates, turned, xyz + move[None, :])  # a translation exactly as commanded
+    new = new.replace(track_xyz=jnp.where(moved, carried, xyz).astype(jnp.float32))
     search = frame_act & task.edge_search[jnp.maximum(edge, 0)]
-    dec = Decision(move=move, settle=frame_act, search=search, rest=body.wrist(world))
-    info = {"map_nodes": maps2, "edge": jnp.where(execute, edge, -1).astype(jnp.int32), "kind": jnp.where(execute, kind, -1),
+    dec = Decision(move=move, settle=frame_act, search=search, rest=body.wrist(world), turn=turn, pivot=fc.pivot,
+                   frame_ids=fc.frame_ids, goal_pos=fc.goal_pos, goal_valid=fc.goal_valid & frame_act)
+    info = {"map_nodes": maps2, "edge": jnp.where(execute, edge, -1).astype(jnp.int32),
+            "kind": jnp.where(execute, kind, -1),
             "planned_edge": edge1, "vv_ok": jnp.where(is_vv1, ok1, False), "vv_completed": vv_stop,
             "move": move, "at_goal": at_goal, "merged": jnp.where(vv_stop, p2["merged"], p1["merged"]),
             "cost": jnp.where(vv_stop, p2["cost"], p1["cost"]), "n_valid_clusters": jnp.sum(obs.cluster_valid),
-            "command_m": size1, "repeats": repeats, "last_m": last}
+            "command_m": size1, "repeats": repeats, "last_m": last,
+            "turn_rad": jnp.where(rotates, se3.quat_angle(turn), 0.0)}
     return dec, new, info
 
 
+def execute(body, world, dec: Decision):
+    """The body's physics of one decision: `body.execute(world, dec) -> (world, extra info dict)` where the
+    body has it (full frame motion), else `body.move(world, dec.move)` (a body that only translates)."""
+    if hasattr(body, "execute"):
+        return body.execute(world, dec)
+    return body.move(world, dec.move), {}
+
+
 def act(world, dec: Decision, body):
-    """Step 5 for one world: move, then (real branches when unbatched) settle and search."""
-    world = body.move(world, dec.move)
+    """Step 5 for one world: execute, then (real branches when unbatched) settle and search.
+    Returns (world, the search's state or None, the body's extra info)."""
+    world, extra = execute(body, world, dec)
     world = jax.lax.cond(dec.settle, body.settle, lambda w: w, world)
     if body.has_search:
         world, sstate = jax.lax.cond(dec.search, lambda w: body.run_search(w, dec.rest, True),
                                      lambda w: (w, body.search_idle(w)), world)
-        return world, sstate
-    return world, None
+        return world, sstate, extra
+    return world, None, extra
 
 
 def agent_step(world, state: AgentState, task: Task, body, cfg: AgentConfig):
     """One step for one world: observe → filter → plan → controller → physics. Returns (world, state, info);
-    info also holds the structural search's state ("search", when the body has a search) of this step."""
+    info also holds the structural search's state ("search", when the body has a search) of this step and the
+    body's own record of its execution (`HandBody.execute`: "hand_path", "rotated", "grasped")."""
     dec, state, info = decide(world, state, task, body, cfg)
-    world, sstate = act(world, dec, body)
+    world, sstate, extra = act(world, dec, body)
+    info = {**info, **extra}
     if sstate is not None:
         info = {**info, "search": sstate}
     return world, state, info
@@ -370,7 +415,8 @@ def run_batch(worlds, tasks: Task, body, cfg: AgentConfig, n_steps: int, probe: 
         ws, ss = carry
         extra = {} if probe is None else {"probe": jax.vmap(probe)(ws)}
         decs, ss, infos = jax.vmap(lambda w, s, t: decide(w, s, t, body, cfg))(ws, ss, tasks)
-        ws = jax.vmap(body.move)(ws, decs.move)
+        ws, executed = jax.vmap(lambda w, d: execute(body, w, d))(ws, decs)  # one rollout, per-world targets
+        infos = {**infos, **executed}
         ws = jax.lax.cond(jnp.any(decs.settle), lambda x: _select(decs.settle, jax.vmap(body.settle)(x), x),
                           lambda x: x, ws)
         if has_search:
